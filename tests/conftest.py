@@ -1,0 +1,39 @@
+"""Shared test fixtures: where the third-party data lives, temporary homes for Blender."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+SAMPLE_MODELS = REPO / "sample_models"
+
+# Blender as a module writes into the home folder unless told otherwise; this must happen
+# before any test imports bpy.
+_blender_home = tempfile.mkdtemp(prefix="fv-blender-")
+os.environ.setdefault("BLENDER_USER_RESOURCES", os.path.join(_blender_home, "resources"))
+os.environ.setdefault("XDG_CACHE_HOME", os.path.join(_blender_home, "cache"))
+
+
+def shared_data(relative: str) -> Path:
+    """A path under ../shared/data, or skip the test with the reason when it is absent."""
+    path = SHARED_DATA / relative
+    if not path.exists():
+        pytest.skip(f"third-party test data {path} is not present (../shared/data beside the repo)")
+    return path
+
+
+@pytest.fixture
+def d435_bag() -> Path:
+    """The real D435 recording from librealsense's unit tests (ROS1 .bag, one frameset)."""
+    return shared_data("depth/librealsense_corner_walls_d435/single_depth_color_640x480.bag")
+
+
+@pytest.fixture
+def ifc_dir() -> Path:
+    """The folder of real IFC exports."""
+    return shared_data("ifc")
