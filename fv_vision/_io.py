@@ -36,6 +36,10 @@ def atomic_path(path: str | os.PathLike, *, inputs: tuple = ()) -> Iterator[Path
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix, dir=out.parent or ".")
     os.close(fd)
     tmp_path = Path(tmp)
+    # mkstemp makes the file private; an output gets the permissions any new file would.
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_path, 0o666 & ~umask)
     try:
         yield tmp_path
         os.replace(tmp_path, out)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -15,6 +17,7 @@ SAMPLE_MODELS = REPO / "sample_models"
 # Blender as a module writes into the home folder unless told otherwise; this must happen
 # before any test imports bpy.
 _blender_home = tempfile.mkdtemp(prefix="fv-blender-")
+atexit.register(shutil.rmtree, _blender_home, ignore_errors=True)
 os.environ.setdefault("BLENDER_USER_RESOURCES", os.path.join(_blender_home, "resources"))
 os.environ.setdefault("XDG_CACHE_HOME", os.path.join(_blender_home, "cache"))
 

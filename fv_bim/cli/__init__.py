@@ -19,7 +19,7 @@ from fv_vision.errors import FvError
 __all__ = ["main", "SUBCOMMANDS"]
 
 #: Subcommand modules, in the order ``fv --help`` lists them.
-SUBCOMMANDS = ("demo", "capture", "extract", "points", "targets")
+SUBCOMMANDS = ("demo", "check", "capture", "extract", "register", "points", "targets")
 
 EXIT_BAD_INPUT = 2
 

@@ -1,0 +1,49 @@
+"""``fv capture``: record depth frames from a connected RealSense into ``.npz`` or ``.db3``."""
+
+from __future__ import annotations
+
+import argparse
+
+from fv_vision.capture import record_capture
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
+    return value
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "capture",
+        help="record depth frames from a connected RealSense",
+        description="Record depth frames (and colour aligned to depth, when the camera has it) "
+        "from a connected Intel RealSense and save them as .npz or .db3.",
+    )
+    parser.add_argument(
+        "--frames", type=_positive_int, default=30, help="depth frames to keep (default 30)"
+    )
+    parser.add_argument(
+        "--width", type=_positive_int, default=848, help="depth image width, pixels (default 848)"
+    )
+    parser.add_argument(
+        "--height", type=_positive_int, default=480, help="depth image height, pixels (default 480)"
+    )
+    parser.add_argument("--fps", type=_positive_int, default=30, help="frame rate (default 30)")
+    parser.add_argument(
+        "-o", "--output", required=True, metavar="OUT.npz|OUT.db3", help="where to save the capture"
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    capture = record_capture(
+        args.output, frames=args.frames, width=args.width, height=args.height, fps=args.fps
+    )
+    height, width = capture.shape
+    print(f"recorded {capture.frames} frames of {width}x{height} depth to {args.output}")
+    return 0

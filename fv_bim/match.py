@@ -1,0 +1,154 @@
+"""Find the planned face a measured outline shows, and pair their vertices.
+
+The camera sees one side of a frame. Its planned counterpart is the element's face that
+looks towards the registered camera (:func:`fv_bim.faces.frame_face`). A measured outline,
+brought into the project frame, is matched to a planned face by plane direction, plane
+offset and the overlap of the two polygons in the face's plane; its vertices are then
+paired with the planned ones by an assignment (the Hungarian method, minimising the summed
+distance), never by nearest-neighbour guesses that could pair two measured corners with one
+planned corner.
+
+Example: a measured square 5 mm to the right of its plan pairs corner to corner.
+
+    >>> planned = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1.0]])
+    >>> measured = planned[[2, 3, 0, 1]] + [0.005, 0, 0]
+    >>> pairs = pair_vertices(measured, planned)
+    >>> pairs.planned.tolist() == planned.tolist(), np.round(pairs.measured - pairs.planned, 6)[0].tolist()
+    (True, [0.005, 0.0, 0.0])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+
+from fv_vision.camera import Intrinsics
+from fv_vision.metrics import match_vertices
+
+from .errors import ElementError
+from .faces import FacePolygon, frame_face
+from .model import Model
+from .results import Registration
+
+__all__ = [
+    "Pairs",
+    "FaceMatch",
+    "seen_face",
+    "guided_seed",
+    "face_match",
+    "pair_vertices",
+    "member_vertices",
+]
+
+#: Largest angle between measured and planned face normals for the two to be one face.
+MAX_ANGLE_DEG = 20.0
+#: Largest distance of the measured plane from the planned one (metres, at the face centre).
+MAX_OFFSET = 0.15
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Pairs:
+    """Matched vertices: ``measured[i]`` pairs with ``planned[i]``; (M, 3) metres, project frame.
+
+    ``planned_index`` gives each pair's row in the planned vertex list it came from.
+    """
+
+    measured: np.ndarray
+    planned: np.ndarray
+    planned_index: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FaceMatch:
+    """How well a measured outline fits a planned face.
+
+    angle_deg : between the normals. offset : metres, distance of the planned face's centre
+    from the measured plane. overlap : intersection over union of the two polygons in the
+    face's plane, 0–1.
+    """
+
+    angle_deg: float
+    offset: float
+    overlap: float
+
+    @property
+    def plausible(self) -> bool:
+        return self.angle_deg <= MAX_ANGLE_DEG and self.offset <= MAX_OFFSET and self.overlap > 0
+
+
+def seen_face(model: Model, element, registration: Registration) -> FacePolygon:
+    """The face of ``element`` that looks towards the registered camera (project frame)."""
+    return frame_face(model, element, seen_from=registration.matrix[:3, 3])
+
+
+def guided_seed(
+    face: FacePolygon,
+    registration: Registration,
+    intrinsics: Intrinsics,
+    *,
+    name: str,
+) -> tuple[int, int]:
+    """The pixel where a planned face should be seen: its most interior point, projected.
+
+    The point of the face farthest from its edges (the pole of inaccessibility, so the middle
+    of its widest board) is taken through the registration into the image. An element behind
+    the camera or outside the image raises :class:`ElementError` saying where it projects.
+    """
+    label = shapely.polylabel(face.polygon, tolerance=1e-4)
+    centre = registration.to_camera(face.from_plane(np.array([[label.x, label.y]])))[0]
+    if centre[2] <= 0:
+        raise ElementError(f"{name} is not in view of the camera: its face is behind the camera "
+                           f"(z = {centre[2]:.2f} m in the camera frame).")
+    u, v = intrinsics.project(centre)
+    margin = 2
+    if not (margin <= u < intrinsics.width - margin and margin <= v < intrinsics.height - margin):
+        raise ElementError(
+            f"{name} is not in view of the camera: its face projects to pixel "
+            f"({u:.0f}, {v:.0f}), outside the {intrinsics.width}x{intrinsics.height} image."
+        )
+    return int(round(u)), int(round(v))
+
+
+def face_match(face: FacePolygon, normal: np.ndarray, d: float, loops: Sequence[np.ndarray]) -> FaceMatch:
+    """Compare a measured plane (``normal · p + d = 0``, project frame) and its loops to a face.
+
+    loops : the measured outer loop first, then holes, each (K, 3) metres, project frame.
+    """
+    normal = np.asarray(normal, np.float64)
+    angle = np.degrees(np.arccos(np.clip(abs(normal @ face.normal), -1.0, 1.0)))
+    centre = face.from_plane(np.array([face.polygon.centroid.coords[0]]))[0]
+    offset = abs(normal @ centre + d)
+    flat = [face.to_plane(loop) for loop in loops]
+    measured = shapely.Polygon(flat[0], flat[1:]).buffer(0)
+    union = measured.union(face.polygon).area
+    overlap = measured.intersection(face.polygon).area / union if union > 0 else 0.0
+    return FaceMatch(angle_deg=float(angle), offset=float(offset), overlap=float(overlap))
+
+
+def pair_vertices(measured: np.ndarray, planned: np.ndarray) -> Pairs:
+    """Pair (N, 3) measured with (M, 3) planned vertices by assignment; min(N, M) pairs."""
+    rows, cols = match_vertices(measured, planned)
+    order = np.argsort(cols)
+    return Pairs(measured=measured[rows[order]], planned=planned[cols[order]],
+                 planned_index=cols[order])
+
+
+def member_vertices(face: FacePolygon, planned: np.ndarray, *, tolerance: float = 1e-6) -> dict[str, np.ndarray]:
+    """For each member of the face, which planned vertices lie on its own face.
+
+    planned : (M, 3) metres, project frame (vertices of ``face``). Returns member GlobalId →
+    indices into ``planned``. A corner of the frame belongs to every board that meets there.
+    """
+    flat = shapely.points(face.to_plane(planned))
+    result: dict[str, list[int]] = {}
+    for planar in face.group.faces:
+        rings = [face.to_plane(loop) for loop in planar.loops]
+        polygon = shapely.Polygon(rings[0], rings[1:])
+        near = np.flatnonzero(shapely.distance(polygon, flat) <= tolerance)
+        if near.size:
+            result.setdefault(planar.member, [])
+            result[planar.member].extend(int(i) for i in near)
+    return {member: np.unique(indices) for member, indices in result.items()}

@@ -1,0 +1,283 @@
+"""Opening an IFC model: its schema, its length unit, and where its products are placed.
+
+Everything FrameVision takes from an IFC file passes through a :class:`Model`, so the
+conversion from project units to metres happens once, here (DESIGN.md, units and frames).
+:func:`placement_matrix` walks a product's ``IfcLocalPlacement`` chain up to the world
+coordinate system in float64 and returns it in metres: a model placed 1,000 km from its
+origin keeps its millimetres (a float64 at 1e6 m resolves 1e-10 m).
+
+Example: a millimetre model with one product placed 1,000 km out.
+
+    >>> import tempfile, ifcopenshell
+    >>> f = ifcopenshell.file(schema="IFC4")
+    >>> unit = f.createIfcSIUnit(None, "LENGTHUNIT", "MILLI", "METRE")
+    >>> project = f.createIfcProject(ifcopenshell.guid.new(), Name="P",
+    ...                              UnitsInContext=f.createIfcUnitAssignment([unit]))
+    >>> where = f.createIfcAxis2Placement3D(f.createIfcCartesianPoint((1e9, 2.5, 0.0)))
+    >>> wall = f.createIfcWall(ifcopenshell.guid.new(), Name="W",
+    ...                        ObjectPlacement=f.createIfcLocalPlacement(None, where))
+    >>> path = tempfile.mkdtemp() + "/tiny.ifc"; f.write(path)
+    >>> model = open_model(path)
+    >>> model.schema, model.unit_name, model.unit_scale
+    ('IFC4', 'MILLIMETRE', 0.001)
+    >>> placement_matrix(model, model.by_guid(wall.GlobalId))[:3, 3].tolist()
+    [1000000.0, 0.0025, 0.0]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import warnings
+from pathlib import Path
+
+import ifcopenshell
+import ifcopenshell.util.placement
+import ifcopenshell.util.unit
+import numpy as np
+
+from .errors import ElementError, FvWarning, ModelError
+
+__all__ = [
+    "Model",
+    "open_model",
+    "placement_matrix",
+    "placement_chain",
+    "axis_placement_matrix",
+    "SCHEMAS",
+]
+
+#: The IFC schemas FrameVision reads (``Model.schema``).
+SCHEMAS = ("IFC2X3", "IFC4", "IFC4X3")
+
+_SPF_MAGIC = b"ISO-10303-21"
+_SPF_END = b"END-ISO-10303-21"
+_TAIL_BYTES = 4096
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Model:
+    """An opened IFC file with its schema and length unit.
+
+    ``unit_scale`` is metres per project length unit (0.001 for millimetres, 0.0254 for
+    inches); ``unit_name`` is IfcOpenShell's full unit name ("MILLIMETRE", "INCH", ...).
+    Keep the Model alive as long as its entities are used: ``file`` owns them.
+    """
+
+    file: ifcopenshell.file
+    path: Path
+    schema: str
+    unit_scale: float
+    unit_name: str
+    _placements: dict = dataclasses.field(default_factory=dict, init=False, repr=False)
+
+    def by_guid(self, global_id: str) -> ifcopenshell.entity_instance:
+        """The entity with ``global_id``; :class:`ElementError` if the file has none."""
+        try:
+            return self.file.by_guid(global_id)
+        except RuntimeError:
+            raise ElementError(
+                f"{self.path.name}: no element has GlobalId {global_id!r}."
+            ) from None
+
+
+def open_model(path: str | os.PathLike) -> Model:
+    """Open an IFC2X3, IFC4 or IFC4X3 STEP file and read its length unit.
+
+    Raises :class:`ModelError` (one sentence) for a missing file, a file that is not IFC, a
+    truncated file and an unsupported schema. A project without a length unit is read in
+    metres (IFC's default), with an :class:`FvWarning` that says so.
+    """
+    path = Path(path)
+    _check_spf(path)
+    try:
+        ifc = ifcopenshell.open(str(path))
+    except ifcopenshell.SchemaError as error:
+        raise ModelError(
+            f"{path}: {_schema_of(error)} is not supported; expected one of {', '.join(SCHEMAS)}."
+        ) from None
+    except (ifcopenshell.Error, OSError) as error:
+        raise ModelError(f"{path}: cannot be read as IFC ({error}).") from None
+    if ifc.schema not in SCHEMAS:
+        raise ModelError(
+            f"{path}: schema {ifc.schema_identifier} is not supported; "
+            f"expected one of {', '.join(SCHEMAS)}."
+        )
+    unit_scale, unit_name = _length_unit(ifc, path)
+    return Model(file=ifc, path=path, schema=ifc.schema, unit_scale=unit_scale, unit_name=unit_name)
+
+
+def placement_matrix(model: Model, product_or_placement) -> np.ndarray:
+    """Where a product (or an IfcObjectPlacement / IfcAxis2Placement) sits in the world.
+
+    Returns a (4, 4) float64 matrix, metres, project frame: it maps local coordinates in
+    metres to world coordinates in metres (rotation part unitless, translation in metres).
+    A product without ``ObjectPlacement`` is at the origin. Matrices of IfcLocalPlacements
+    are cached on the model (they repeat along every chain).
+    """
+    entity = product_or_placement
+    if not isinstance(entity, ifcopenshell.entity_instance):
+        raise ElementError(
+            f"placement_matrix: expected an IFC product or placement, got {type(entity).__name__}."
+        )
+    if entity.is_a("IfcProduct"):
+        entity = entity.ObjectPlacement
+        if entity is None:
+            return np.eye(4)
+    if entity.is_a("IfcPlacement"):
+        return axis_placement_matrix(entity, model.unit_scale)
+    if entity.is_a("IfcObjectPlacement"):
+        return _object_placement(model, entity).copy()
+    raise ElementError(
+        f"{model.path.name}: #{entity.id()} is an {entity.is_a()}; "
+        "expected a product or a placement."
+    )
+
+
+def placement_chain(product) -> tuple[tuple[int, str], ...]:
+    """The placements a product's position comes from, its own first: ((id, type), ...).
+
+    Example:
+        >>> import ifcopenshell
+        >>> f = ifcopenshell.file(schema="IFC4")
+        >>> up = f.createIfcLocalPlacement(None, f.createIfcAxis2Placement3D(
+        ...     f.createIfcCartesianPoint((0.0, 0.0, 0.0))))
+        >>> own = f.createIfcLocalPlacement(up, up.RelativePlacement)
+        >>> [step == (p.id(), "IfcLocalPlacement") for step, p in
+        ...  zip(placement_chain(f.createIfcMember(ObjectPlacement=own)), (own, up))]
+        [True, True]
+    """
+    chain = []
+    placement = product.ObjectPlacement
+    while placement is not None:
+        chain.append((placement.id(), placement.is_a()))
+        placement = placement.PlacementRelTo if placement.is_a("IfcLocalPlacement") else None
+    return tuple(chain)
+
+
+def axis_placement_matrix(placement, unit_scale: float) -> np.ndarray:
+    """An IfcAxis2Placement3D / IfcAxis2Placement2D as a (4, 4) float64 matrix, metres.
+
+    Axes follow IFC (and IfcOpenShell): z = Axis (default +z), x = RefDirection made
+    orthogonal to z (default +x), y = z × x. The location is scaled by ``unit_scale``.
+
+    Example: a board lying along y, 2 m (2000 mm) up.
+
+        >>> import ifcopenshell
+        >>> f = ifcopenshell.file(schema="IFC4")
+        >>> lying = f.createIfcAxis2Placement3D(f.createIfcCartesianPoint((0.0, 0.0, 2000.0)),
+        ...     f.createIfcDirection((0.0, 1.0, 0.0)), f.createIfcDirection((1.0, 0.0, 0.0)))
+        >>> axis_placement_matrix(lying, 0.001).round(12).tolist()
+        [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 2.0], [0.0, 0.0, 0.0, 1.0]]
+    """
+    location = placement.Location
+    if not location.is_a("IfcCartesianPoint"):
+        raise ElementError(
+            f"#{placement.id()}: {placement.is_a()} located by {location.is_a()} is not supported; "
+            "expected an IfcCartesianPoint."
+        )
+    coordinates = (*location.Coordinates, 0.0, 0.0)[:3]
+    if placement.is_a("IfcAxis2Placement2D"):
+        z = (0.0, 0.0, 1.0)
+        ref = placement.RefDirection
+        x = (*ref.DirectionRatios[:2], 0.0) if ref is not None else (1.0, 0.0, 0.0)
+    elif placement.is_a("IfcAxis2Placement3D"):
+        axis, ref = placement.Axis, placement.RefDirection
+        z = axis.DirectionRatios if axis is not None else (0.0, 0.0, 1.0)
+        x = ref.DirectionRatios if ref is not None else (1.0, 0.0, 0.0)
+    else:
+        raise ElementError(
+            f"#{placement.id()}: {placement.is_a()} is not supported; "
+            "expected an IfcAxis2Placement."
+        )
+    tx, ty, tz = (c * unit_scale for c in coordinates)
+    if tuple(z) == (0.0, 0.0, 1.0) and tuple(x) == (1.0, 0.0, 0.0):
+        return np.array(((1.0, 0, 0, tx), (0, 1.0, 0, ty), (0, 0, 1.0, tz), (0, 0, 0, 1.0)))
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = _orthonormal_axes(z, x, placement)
+    return np.array(((x0, y0, z0, tx), (x1, y1, z1, ty), (x2, y2, z2, tz), (0, 0, 0, 1.0)))
+
+
+def _orthonormal_axes(z, x, entity) -> tuple:
+    """Rows of the rotation whose columns are (x, y, z), as IfcOpenShell builds them.
+
+    Plain floats: these are 3-vectors by the thousand, where numpy's per-call cost dominates.
+    """
+    z_norm = math.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
+    if z_norm == 0.0:
+        raise ElementError(f"#{entity.id()}: {entity.is_a()} has a zero-length Axis.")
+    z0, z1, z2 = z[0] / z_norm, z[1] / z_norm, z[2] / z_norm
+    along = x[0] * z0 + x[1] * z1 + x[2] * z2
+    x0, x1, x2 = x[0] - along * z0, x[1] - along * z1, x[2] - along * z2
+    x_norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    if x_norm < 1e-12:
+        raise ElementError(
+            f"#{entity.id()}: {entity.is_a()} has a RefDirection parallel to its Axis."
+        )
+    x0, x1, x2 = x0 / x_norm, x1 / x_norm, x2 / x_norm
+    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+    return ((x0, y0, z0), (x1, y1, z1), (x2, y2, z2))
+
+
+def _object_placement(model: Model, placement) -> np.ndarray:
+    cache = model._placements
+    key = placement.id()
+    cached = cache.get(key)
+    if cached is not None:
+        return cached
+    if placement.is_a("IfcLocalPlacement"):
+        local = axis_placement_matrix(placement.RelativePlacement, model.unit_scale)
+        parent = placement.PlacementRelTo
+        matrix = local if parent is None else _object_placement(model, parent) @ local
+    else:
+        matrix = _other_placement(model, placement)
+    cache[key] = matrix
+    return matrix
+
+
+def _other_placement(model: Model, placement) -> np.ndarray:
+    """Grid and linear placements: IfcOpenShell's reading, converted to metres."""
+    try:
+        matrix = np.array(ifcopenshell.util.placement.get_local_placement(placement), dtype=float)
+    except Exception as error:  # IfcOpenShell raises assorted errors for odd placements
+        raise ElementError(
+            f"{model.path.name}: #{placement.id()} {placement.is_a()} cannot be resolved ({error})."
+        ) from None
+    matrix[:3, 3] *= model.unit_scale
+    return matrix
+
+
+def _check_spf(path: Path) -> None:
+    """A STEP physical file that begins and ends as one (catches cut downloads)."""
+    if not path.exists():
+        raise ModelError(f"{path}: no such file.")
+    if not path.is_file():
+        raise ModelError(f"{path}: is not a file; expected an IFC (.ifc) file.")
+    size = path.stat().st_size
+    with path.open("rb") as stream:
+        head = stream.read(256).lstrip(b"\xef\xbb\xbf \t\r\n")
+        stream.seek(max(0, size - _TAIL_BYTES))
+        tail = stream.read()
+    if not head.startswith(_SPF_MAGIC):
+        raise ModelError(f"{path}: is not an IFC file; expected an ISO-10303-21 STEP file.")
+    if _SPF_END not in tail:
+        raise ModelError(f"{path}: the file is truncated; it does not end with END-ISO-10303-21.")
+
+
+def _schema_of(error: Exception) -> str:
+    text = str(error)
+    return text.split(":", 1)[1].strip() if ":" in text else text
+
+
+def _length_unit(ifc: ifcopenshell.file, path: Path) -> tuple[float, str]:
+    has_project = bool(ifc.by_type("IfcProject"))
+    unit = ifcopenshell.util.unit.get_project_unit(ifc, "LENGTHUNIT") if has_project else None
+    if unit is None:
+        warnings.warn(
+            f"{path.name}: the project assigns no length unit; assumed metres (IFC's default).",
+            FvWarning,
+            stacklevel=3,
+        )
+        return 1.0, "METRE"
+    scale = float(ifcopenshell.util.unit.calculate_unit_scale(ifc))
+    return scale, ifcopenshell.util.unit.get_full_unit_name(unit)

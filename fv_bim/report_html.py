@@ -1,0 +1,620 @@
+"""The HTML report of a check: one self-contained page a BIM coordinator reads at a glance.
+
+Top to bottom: a banner (green PASS or red FAIL, with how many elements are within the
+tolerance), the table of every checked element, then per element two pictures — the depth
+image with the measured outline (white) and the planned outline projected through the
+registration (magenta, dashed), and a plan view of the planned face (grey) and the as-built
+outline (blue) in the face's own 2-D frame, seen from the camera, at true scale with a scale
+bar, an arrow at each matched vertex from planned to as-built, coloured against the tolerance
+(green ≤ tolerance, amber ≤ 2 × tolerance, red beyond), plus smaller arrows at the
+vertices of members beyond the tolerance — and last the registration's
+residual per stake. Deviation arrows are drawn to the same scale as the frame unless they would
+be too short to see; then they are lengthened by a stated factor (×2, ×5, ×10, …) and get a
+scale bar of their own.
+
+The page has no external reference: the depth picture is an inline PNG (base64) under inline
+SVG, the styles are inline, nothing is fetched.
+
+Example:
+    >>> import datetime, numpy as np
+    >>> from fv_bim.results import CheckRun, Deviation, ElementCheck, Registration
+    >>> when = datetime.datetime(2026, 12, 13, tzinfo=datetime.timezone.utc)
+    >>> dev = Deviation(0.03, 0.02, 0.02, np.array([0.02, 0, 0]), 0.02, 0.002, 1,
+    ...                 "scan.npz", "FrameVision", when)
+    >>> one = ElementCheck("2wm$rOUkDVYxf97ugwTJKF", "IfcMember", "Stud", dev,
+    ...                    planned=np.zeros((1, 3)), measured=np.array([[0.02, 0, 0]]))
+    >>> run = CheckRun("frame.ifc", "scan.npz", Registration(np.eye(4), 0.002, {"S1": 0.002}),
+    ...                np.ones((4, 4)), (one,), 0.02, when)
+    >>> page = render_html(run)
+    >>> page.startswith("<!DOCTYPE html>"), "FAIL" in page, "http" in page
+    (True, True, False)
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from fv_vision.overlay import colourise_depth
+
+from .results import CheckRun, ElementCheck
+
+__all__ = ["render_html", "plan_view_svg", "depth_view_svg", "tolerance_colour", "COLOURS"]
+
+#: Colours of a deviation against the tolerance: within, within twice, beyond.
+COLOURS = {"within": "#1a7f37", "near": "#d4860b", "beyond": "#c62828"}
+_LEVEL = {colour: level for level, colour in COLOURS.items()}
+_PLANNED_FILL = "#d9dde3"
+_PLANNED_LINE = "#4b5563"
+_AS_BUILT = "#1565c0"
+_MEASURED_PX = "#ffffff"
+_PLANNED_PX = "#ff3cc8"
+#: Shortest arrow (a fraction of the plan's larger side) that is drawn without lengthening.
+_VISIBLE_ARROW = 0.04
+#: Member vertices closer than this (metres) to one of the element's are that vertex.
+_SAME_VERTEX = 1e-3
+_EXAGGERATIONS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
+_PLAN_MAX_W = 880
+_PLAN_MAX_H = 440
+_PLAN_PAD = 40
+_DEPTH_PX = 440
+
+
+def render_html(run: CheckRun, *, inputs: tuple = ()) -> str:
+    """The report of ``run`` as one HTML document (a str), with nothing outside it."""
+    checks = run.all_checks
+    within = sum(c.deviation.within_tolerance for c in checks)
+    depth_rgb = colourise_depth(np.asarray(run.depth, np.float64))
+    camera = np.asarray(run.registration.matrix, np.float64)[:3, 3]
+    sections = [
+        _element_section(element, depth_rgb, camera, run.tolerance) for element in run.elements
+    ]
+    files = [
+        str(p) for p in dict.fromkeys((run.model_path, run.capture_path, *inputs)) if p is not None
+    ]
+    title = f"FrameVision check — {_name_of_path(run.model_path)}"
+    return _PAGE.format(
+        title=_e(title),
+        defs=_arrow_defs(),
+        style=_STYLE,
+        banner=_banner(run, within, len(checks)),
+        table=_table(run),
+        sections="\n".join(sections),
+        registration=_registration(run),
+        files="".join(f"<li><code>{_e(f)}</code></li>" for f in files),
+        checked_at=_e(run.checked_at.isoformat(timespec="seconds")),
+    )
+
+
+def tolerance_colour(distance: float, tolerance: float) -> str:
+    """The colour of a deviation: green ≤ tolerance, amber ≤ 2 × tolerance, red beyond.
+
+    Example:
+        >>> [tolerance_colour(d, 0.02) for d in (0.02, 0.03, 0.05)] == list(COLOURS.values())
+        True
+    """
+    if distance <= tolerance:
+        return COLOURS["within"]
+    if distance <= 2 * tolerance:
+        return COLOURS["near"]
+    return COLOURS["beyond"]
+
+
+def plan_view_svg(
+    check: ElementCheck, *, tolerance: float, toward: np.ndarray | None = None
+) -> str:
+    """Inline SVG: the planned face and the as-built outline with the deviation at each vertex.
+
+    The 2-D frame is the planned face's plane (fitted to the planned outer loop, else to the
+    planned vertices), x horizontal and y up as seen from ``toward`` ((3,) a point on the
+    camera's side, metres, project frame; by default the side the loop's winding faces).
+    Distances are full 3-D distances; arrows show their in-plane part. Returns "" when the
+    check has fewer than three planned points.
+    """
+    frame = _plane_frame(check, toward)
+    if frame is None:
+        return ""
+    origin, axes = frame
+    flat = lambda points: (np.asarray(points, np.float64).reshape(-1, 3) - origin) @ axes.T  # noqa: E731
+    planned_loops = [flat(loop) for loop in check.planned_loops]
+    measured_loops = [flat(loop) for loop in check.measured_loops]
+    planned, measured = flat(check.planned), flat(check.measured)
+    distances = np.linalg.norm(
+        np.asarray(check.measured, float) - np.asarray(check.planned, float), axis=1
+    )
+    everything = np.vstack([planned, measured, *planned_loops, *measured_loops])
+    lo, hi = everything.min(axis=0), everything.max(axis=0)
+    span = float(max(hi[0] - lo[0], hi[1] - lo[1], 1e-3))
+    size = np.maximum(hi - lo, 1e-3)
+    scale = min(
+        (_PLAN_MAX_W - 2 * _PLAN_PAD) / float(size[0]),
+        (_PLAN_MAX_H - 2 * _PLAN_PAD) / float(size[1]),
+    )
+    lo, hi = lo - _PLAN_PAD / scale, hi + _PLAN_PAD / scale
+    width, height = (hi - lo) * scale
+    bar_room = 46.0
+    to_svg = lambda xy: np.column_stack([(xy[:, 0] - lo[0]) * scale, (hi[1] - xy[:, 1]) * scale])  # noqa: E731
+
+    shifts = [measured - planned] + [
+        flat(m.measured) - flat(m.planned)
+        for m in check.members
+        if not m.deviation.within_tolerance
+    ]
+    longest = max((float(np.linalg.norm(s, axis=1).max()) for s in shifts if len(s)), default=0.0)
+    factor = _exaggeration(longest, span)
+    parts = []
+    if planned_loops:
+        parts.append(
+            _path(planned_loops, to_svg, fill=_PLANNED_FILL, stroke=_PLANNED_LINE, width=1.5)
+        )
+    if measured_loops:
+        parts.append(_path(measured_loops, to_svg, fill="none", stroke=_AS_BUILT, width=2.0))
+    labels = _Labels(to_svg(planned))
+    parts.append(_arrows(planned, measured, distances, to_svg, factor, tolerance, labels=labels))
+    for member in check.members:
+        if member.deviation.within_tolerance:
+            continue
+        start, end = flat(member.planned), flat(member.measured)
+        gaps = np.linalg.norm(
+            np.asarray(member.measured, float) - np.asarray(member.planned, float), axis=1
+        )
+        # Where a member's vertex is one of the element's, the element's arrow is drawn.
+        own = np.linalg.norm(start[:, None] - planned[None], axis=2).min(axis=1) > _SAME_VERTEX
+        parts.append(
+            _arrows(
+                start[own],
+                end[own],
+                gaps[own],
+                to_svg,
+                factor,
+                tolerance,
+                radius=3.0,
+                labels=labels,
+            )
+        )
+    parts.append(labels.svg())
+    parts.append(_scale_bars(span, scale, factor, height + 10, longest))
+    return (
+        f'<svg class="plan" viewBox="0 0 {width:.1f} {height + bar_room:.1f}" '
+        f'width="{width:.0f}" height="{height + bar_room:.0f}" '
+        f'role="img" aria-label="plan view of {_e(check.name or check.global_id)}">'
+        + "".join(parts)
+        + "</svg>"
+    )
+
+
+def _arrows(
+    planned, measured, distances, to_svg, factor, tolerance, *, radius=4.0, labels=None
+) -> str:
+    """An arrow from each planned vertex towards its as-built one, lengthened by ``factor``.
+
+    With ``labels`` each vertex gets its distance in mm, placed where it overlaps no other.
+    """
+    parts = []
+    tips = planned + factor * (measured - planned)
+    for start, tip, distance in zip(to_svg(planned), to_svg(tips), distances, strict=True):
+        colour = tolerance_colour(float(distance), tolerance)
+        parts.append(
+            f'<line x1="{start[0]:.1f}" y1="{start[1]:.1f}" x2="{tip[0]:.1f}" y2="{tip[1]:.1f}" '
+            f'stroke="{colour}" stroke-width="2.5" marker-end="url(#tip-{_LEVEL[colour]})"/>'
+            f'<circle cx="{start[0]:.1f}" cy="{start[1]:.1f}" r="{radius}" fill="{colour}" '
+            'stroke="#fff"/>'
+        )
+        if labels is not None:
+            labels.add(start, tip, f"{distance * 1000:.1f}")
+    return "".join(parts)
+
+
+class _Labels:
+    """Greedy placement of vertex labels: the first of eight spots around the vertex whose box
+    overlaps no placed label, no vertex and no arrow tip; else the least crowded spot."""
+
+    _SPOTS = ((6, -6), (6, 16), (-6, -6), (-6, 16), (10, 5), (-10, 5), (0, -12), (0, 22))
+
+    def __init__(self, vertices: np.ndarray) -> None:
+        self.obstacles = [
+            (x - 4, y - 4, x + 4, y + 4) for x, y in np.asarray(vertices).reshape(-1, 2)
+        ]
+        self.placed: list[tuple[float, float, str, str]] = []
+
+    def add(self, at, tip, text: str) -> None:
+        width, height = 6.8 * len(text), 11.0
+        self.obstacles.append((tip[0] - 4, tip[1] - 4, tip[0] + 4, tip[1] + 4))
+        best = None
+        for dx, dy in self._SPOTS:
+            x0 = at[0] + dx if dx >= 0 else at[0] + dx - width
+            box = (x0, at[1] + dy - height, x0 + width, at[1] + dy)
+            crowd = sum(_overlap(box, other) for other in self.obstacles)
+            if best is None or crowd < best[0]:
+                best = (crowd, box, "start")
+            if crowd == 0:
+                break
+        _, box, anchor = best
+        self.obstacles.append(box)
+        self.placed.append((box[0], box[3] - 1, anchor, text))
+
+    def svg(self) -> str:
+        return "".join(
+            f'<text x="{x:.1f}" y="{y:.1f}" text-anchor="{anchor}" class="lbl">{_e(text)}</text>'
+            for x, y, anchor, text in self.placed
+        )
+
+
+def _overlap(a, b) -> float:
+    """The overlapping area of two boxes (x0, y0, x1, y1)."""
+    return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+
+
+def depth_view_svg(check: ElementCheck, depth_rgb: np.ndarray) -> str:
+    """Inline SVG: the colourised depth (an inline PNG) with the measured and planned outlines.
+
+    depth_rgb : (H, W, 3) uint8 RGB (fv_vision.overlay.colourise_depth). The picture is cut to
+    the outlines with a margin; pixel (u, v)'s centre is at (u, v) as in DESIGN.md.
+    """
+    height, width = depth_rgb.shape[:2]
+    loops = [
+        np.asarray(loop, np.float64).reshape(-1, 2)
+        for loop in (*check.planned_px, *check.measured_px)
+    ]
+    if loops:
+        points = np.vstack(loops)
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        pad = 0.15 * max(hi - lo) + 8
+        u0, v0 = (max(0, int(math.floor(c - pad))) for c in lo)
+        u1 = min(width, int(math.ceil(hi[0] + pad)) + 1)
+        v1 = min(height, int(math.ceil(hi[1] + pad)) + 1)
+        if u1 - u0 < 2 or v1 - v0 < 2:
+            u0, v0, u1, v1 = 0, 0, width, height
+    else:
+        u0, v0, u1, v1 = 0, 0, width, height
+    crop = np.ascontiguousarray(depth_rgb[v0:v1, u0:u1])
+    png = _png_base64(crop)
+    view_w, view_h = u1 - u0, v1 - v0
+    shown_w = _DEPTH_PX
+    shown_h = _DEPTH_PX * view_h / view_w
+    parts = [
+        f'<image x="{u0 - 0.5}" y="{v0 - 0.5}" width="{view_w}" height="{view_h}" '
+        f'preserveAspectRatio="none" style="image-rendering:pixelated" '
+        f'href="data:image/png;base64,{png}"/>'
+    ]
+    for loop in check.planned_px:
+        parts.append(_polygon(loop, stroke=_PLANNED_PX, dash=True))
+    for loop in check.measured_px:
+        parts.append(_polygon(loop, stroke=_MEASURED_PX, dash=False))
+        parts.extend(
+            f'<circle cx="{u:.2f}" cy="{v:.2f}" r="3" fill="none" stroke="{_MEASURED_PX}" '
+            'stroke-width="1.2" vector-effect="non-scaling-stroke"/>'
+            for u, v in np.asarray(loop, np.float64).reshape(-1, 2)
+        )
+    if check.seed is not None:
+        u, v = check.seed
+        parts.append(
+            f'<path d="M{u - 5},{v} H{u + 5} M{u},{v - 5} V{v + 5}" stroke="#ffff00" '
+            'stroke-width="2" vector-effect="non-scaling-stroke"/>'
+        )
+    return (
+        f'<svg class="depth" viewBox="{u0 - 0.5} {v0 - 0.5} {view_w} {view_h}" '
+        f'width="{shown_w:.0f}" '
+        f'height="{shown_h:.0f}" role="img" '
+        f'aria-label="depth image of {_e(check.name or check.global_id)}">'
+        + "".join(parts)
+        + "</svg>"
+    )
+
+
+def _element_section(element: ElementCheck, depth_rgb, camera, tolerance: float) -> str:
+    moved = [m for m in element.members if not m.deviation.within_tolerance]
+    ok = element.deviation.within_tolerance and not moved
+    own = "within" if element.deviation.within_tolerance else "beyond"
+    if moved:
+        note = "Members beyond the tolerance: " + ", ".join(_e(_label(m)) for m in moved) + "."
+    else:
+        note = "All measured members within the tolerance." if element.members else ""
+    plan = plan_view_svg(element, tolerance=tolerance, toward=camera)
+    plan_figure = (
+        f'<figure style="width:{_svg_width(plan)}px">{plan}<figcaption>Plan view seen from the '
+        "camera: planned face "
+        f"{_swatch(_PLANNED_FILL, _PLANNED_LINE, fill=True)}, as-built outline "
+        f"{_swatch('none', _AS_BUILT)}. An arrow runs from each planned vertex to its as-built "
+        "vertex; labels are the distance in mm.</figcaption></figure>"
+        if plan
+        else "<figure><p>Too few planned points for a plan view.</p></figure>"
+    )
+    return f"""
+<section class="element">
+  <h2><span class="pill {"ok" if ok else "bad"}">{"PASS" if ok else "FAIL"}</span>
+    {_e(_label(element))}
+    <small>{_e(element.ifc_class)} · <code>{_e(element.global_id)}</code></small></h2>
+  <p class="headline">Hausdorff <b>{_mm(element.deviation.hausdorff)}</b> ({own} ±{_mm(tolerance)});
+    offset {_vector_mm(element.deviation.offset)};
+    {element.deviation.matched_vertices} matched vertices.
+    {note}</p>
+  <div class="figures">
+    <figure style="width:{_DEPTH_PX}px">{depth_view_svg(element, depth_rgb)}
+      <figcaption>Depth image (near red, far blue,
+      no data black): measured outline {_swatch("#333", _MEASURED_PX, fill=True)}, planned
+      outline projected through the registration
+      {_swatch("#333", _PLANNED_PX, fill=True, dash=True)},
+      seed {_swatch("#333", "#ffff00", fill=True)}.</figcaption></figure>
+    {plan_figure}
+  </div>
+</section>"""
+
+
+def _svg_width(svg: str) -> str:
+    return svg.split(' width="', 1)[1].split('"', 1)[0]
+
+
+def _swatch(background: str, line: str, *, fill: bool = False, dash: bool = False) -> str:
+    """A small inline legend key: a line of colour ``line`` on ``background``."""
+    dashes = ' stroke-dasharray="4 2"' if dash else ""
+    box = f'<rect width="24" height="12" fill="{background}" rx="2"/>' if fill else ""
+    return (
+        f'<svg class="key" width="24" height="12">{box}<line x1="3" y1="6" x2="21" y2="6" '
+        f'stroke="{line}" stroke-width="2.5"{dashes}/></svg>'
+    )
+
+
+def _banner(run: CheckRun, within: int, total: int) -> str:
+    ok = run.passed
+    reg = run.registration
+    used = len(reg.residuals) - len(reg.rejected)
+    rejected = f"; left out as wrong: {', '.join(map(_e, reg.rejected))}" if reg.rejected else ""
+    verdict = "PASS" if ok else "FAIL"
+    line = (
+        f"all {total} checked elements within ±{_mm(run.tolerance)}"
+        if ok
+        else f"{total - within} of {total} checked elements beyond ±{_mm(run.tolerance)}"
+    )
+    return (
+        f'<header class="banner {"ok" if ok else "bad"}"><h1>{verdict}: {line}</h1>'
+        f"<p>{_e(_name_of_path(run.model_path))} · capture {_e(_name_of_path(run.capture_path))} · "
+        f"registration RMS {_mm(reg.rms)} from {used} stakes{rejected}</p></header>"
+    )
+
+
+def _table(run: CheckRun) -> str:
+    rows = []
+    for element in run.elements:
+        for check, member in ((element, False), *((m, True) for m in element.members)):
+            dev = check.deviation
+            ok = dev.within_tolerance
+            colour = tolerance_colour(dev.hausdorff, run.tolerance)
+            rows.append(
+                f'<tr class="{"member" if member else "assembly"}">'
+                f"<td>{_e(_label(check))}<br><small>{_e(check.ifc_class)} · "
+                f"<code>{_e(check.global_id)}</code></small></td>"
+                f'<td class="num" style="color:{colour}">'
+                f"<b>{_mm(dev.hausdorff, unit=False)}</b></td>"
+                f'<td class="num">{_mm(dev.mean, unit=False)}</td>'
+                f'<td class="num">{_mm(dev.rms, unit=False)}</td>'
+                f'<td class="num">{_vector_mm(dev.offset, unit=False)}</td>'
+                f'<td class="num">{dev.matched_vertices}</td>'
+                f'<td><span class="pill {"ok" if ok else "bad"}">{"yes" if ok else "no"}</span>'
+                "</td></tr>"
+            )
+    return (
+        "<table><thead><tr><th>Element</th><th>Hausdorff mm</th><th>Mean mm</th><th>RMS mm</th>"
+        "<th>Offset x, y, z mm</th><th>Vertices</th><th>Within tolerance</th></tr></thead>"
+        f"<tbody>{''.join(rows)}</tbody></table>"
+    )
+
+
+def _registration(run: CheckRun) -> str:
+    reg = run.registration
+    worst = max([*reg.residuals.values(), 1e-9])
+    rows = []
+    for name, residual in reg.residuals.items():
+        out = name in reg.rejected
+        bar = 100.0 * residual / worst
+        rows.append(
+            f'<tr class="{"rejected" if out else ""}"><td>{_e(name)}</td>'
+            f'<td class="num">{_mm(residual, unit=False)}</td>'
+            f'<td class="barcell"><span class="bar" style="width:{bar:.1f}%"></span></td>'
+            f"<td>{'left out (wrong stake)' if out else 'used'}</td></tr>"
+        )
+    kind = "rigid" if reg.scale == 1.0 else f"similarity, scale {reg.scale:.6f}"
+    return (
+        f"<p>Camera → project transform by least squares ({kind}); RMS {_mm(reg.rms)} "
+        f'over the stakes used.</p><table class="stakes"><thead><tr><th>Stake</th>'
+        f"<th>Residual mm</th><th></th><th></th></tr></thead><tbody>{''.join(rows)}</tbody></table>"
+    )
+
+
+def _plane_frame(check: ElementCheck, toward) -> tuple[np.ndarray, np.ndarray] | None:
+    """(origin (3,), axes (2, 3)) of the planned face; x horizontal, y up where possible."""
+    loop = np.asarray(check.planned_loops[0], np.float64) if check.planned_loops else None
+    points = np.asarray(check.planned, np.float64).reshape(-1, 3)
+    if loop is not None and len(loop) >= 3:
+        normal = np.cross(
+            loop - loop.mean(axis=0), np.roll(loop, -1, axis=0) - loop.mean(axis=0)
+        ).sum(axis=0)
+        centre = loop.mean(axis=0)
+    elif len(points) >= 3:
+        centre = points.mean(axis=0)
+        normal = np.linalg.svd(points - centre)[2][2]
+    else:
+        return None
+    length = np.linalg.norm(normal)
+    if length < 1e-12:
+        return None
+    normal = normal / length
+    if toward is not None and normal @ (np.asarray(toward, np.float64) - centre) < 0:
+        normal = -normal
+    u = np.cross([0.0, 0.0, 1.0], normal)
+    if np.linalg.norm(u) < 1e-6:
+        u = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+    u /= np.linalg.norm(u)
+    return centre, np.vstack([u, np.cross(normal, u)])
+
+
+def _exaggeration(longest: float, span: float) -> int:
+    """The smallest factor from 1, 2, 5, 10, … that makes the longest arrow visible."""
+    for factor in _EXAGGERATIONS:
+        if longest * factor >= _VISIBLE_ARROW * span or longest == 0.0:
+            return factor
+    return _EXAGGERATIONS[-1]
+
+
+def _arrow_defs() -> str:
+    """Arrowheads, one per tolerance colour, defined once for every plan view on the page."""
+    markers = "".join(
+        f'<marker id="tip-{level}" viewBox="0 0 10 10" refX="8" refY="5" markerWidth="5" '
+        f'markerHeight="5" orient="auto"><path d="M0,0 L10,5 L0,10 z" fill="{colour}"/></marker>'
+        for level, colour in COLOURS.items()
+    )
+    return (
+        '<svg width="0" height="0" style="position:absolute" aria-hidden="true">'
+        f"<defs>{markers}</defs></svg>"
+    )
+
+
+def _scale_bars(span: float, scale: float, factor: int, y: float, longest: float) -> str:
+    length = _nice(span / 4)
+    bars = [_bar(10, y, length * scale, f"{_length_text(length)}")]
+    if factor > 1:
+        deviation = _nice(max(longest, 1e-4))
+        bars.append(
+            _bar(
+                30 + length * scale + 40,
+                y,
+                deviation * factor * scale,
+                f"{_length_text(deviation)} deviation (arrows ×{factor})",
+            )
+        )
+    else:
+        bars.append(
+            f'<text x="{30 + length * scale + 40:.1f}" y="{y + 24:.1f}" class="lbl">'
+            "arrows to the same scale</text>"
+        )
+    return "".join(bars)
+
+
+def _bar(x: float, y: float, length: float, text: str) -> str:
+    return (
+        f'<path d="M{x:.1f},{y:.1f} v8 h{length:.1f} v-8" fill="none" stroke="#111" '
+        'stroke-width="1.5"/>'
+        f'<text x="{x:.1f}" y="{y + 24:.1f}" class="lbl">{_e(text)}</text>'
+    )
+
+
+def _nice(value: float) -> float:
+    """The largest 1, 2 or 5 × 10^k not above ``value``."""
+    power = 10 ** math.floor(math.log10(value))
+    for step in (5, 2, 1):
+        if step * power <= value:
+            return step * power
+    return power
+
+
+def _length_text(metres: float) -> str:
+    return f"{metres:g} m" if metres >= 0.1 else f"{metres * 1000:g} mm"
+
+
+def _path(loops: Sequence[np.ndarray], to_svg, *, fill: str, stroke: str, width: float) -> str:
+    d = " ".join(
+        "M" + " L".join(f"{x:.1f},{y:.1f}" for x, y in to_svg(loop)) + " Z"
+        for loop in loops
+        if len(loop)
+    )
+    return (
+        f'<path d="{d}" fill="{fill}" fill-rule="evenodd" stroke="{stroke}" '
+        f'stroke-width="{width}" stroke-linejoin="round"/>'
+    )
+
+
+def _polygon(loop: np.ndarray, *, stroke: str, dash: bool) -> str:
+    points = " ".join(f"{u:.2f},{v:.2f}" for u, v in np.asarray(loop, np.float64).reshape(-1, 2))
+    dashes = ' stroke-dasharray="6 4"' if dash else ""
+    return (
+        f'<polygon points="{points}" fill="none" stroke="{stroke}" stroke-width="2"{dashes} '
+        'vector-effect="non-scaling-stroke"/>'
+    )
+
+
+def _png_base64(rgb: np.ndarray) -> str:
+    ok, encoded = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise RuntimeError("OpenCV could not encode the depth picture as PNG")
+    return base64.b64encode(encoded.tobytes()).decode("ascii")
+
+
+def _label(check: ElementCheck) -> str:
+    return check.name or check.global_id
+
+
+def _name_of_path(path) -> str:
+    return str(path).replace("\\", "/").rsplit("/", 1)[-1]
+
+
+def _mm(metres: float, *, unit: bool = True) -> str:
+    text = f"{metres * 1000:.1f}"
+    return f"{text} mm" if unit else text
+
+
+def _vector_mm(vector, *, unit: bool = True) -> str:
+    text = ", ".join(f"{round(c * 1000, 1) + 0.0:+.1f}" for c in np.asarray(vector, np.float64))
+    return f"({text}) mm" if unit else text
+
+
+def _e(text) -> str:
+    return html.escape(str(text), quote=True)
+
+
+_STYLE = """
+body{font:15px/1.45 system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0;color:#111;
+background:#f6f7f9}
+main{max-width:1120px;margin:0 auto;padding:0 20px 40px}
+.banner{padding:18px 28px;color:#fff}
+.banner.ok{background:#1a7f37}.banner.bad{background:#c62828}
+.banner h1{margin:0;font-size:28px}.banner p{margin:6px 0 0;opacity:.92}
+h2{font-size:19px;margin:28px 0 8px}h2 small{font-weight:400;color:#555;font-size:13px}
+table{border-collapse:collapse;background:#fff;width:100%;font-size:14px}
+th,td{border-bottom:1px solid #e3e5e8;padding:6px 10px;text-align:left;vertical-align:top}
+th{background:#eef0f3;font-weight:600}td.num{text-align:right;font-variant-numeric:tabular-nums}
+tr.member td:first-child{padding-left:28px}tr.assembly td{font-weight:600}
+tr.assembly small,tr.member small{font-weight:400;color:#666}
+.pill{display:inline-block;padding:1px 9px;border-radius:10px;color:#fff;font-size:13px;
+font-weight:600}
+.pill.ok{background:#1a7f37}.pill.bad{background:#c62828}
+.element{background:#fff;border:1px solid #e3e5e8;border-radius:6px;padding:4px 18px 12px;
+margin-top:22px}
+.figures{display:flex;flex-wrap:wrap;gap:18px}figure{margin:0}
+figcaption{font-size:13px;color:#444;margin-top:4px}
+svg.depth{background:#000;border-radius:3px}
+svg .lbl{font-size:12px;fill:#111;paint-order:stroke;stroke:#fff;stroke-width:3px}
+svg.key{vertical-align:middle}
+.legend span.sw{display:inline-block;width:12px;height:12px;border-radius:6px;margin:0 4px 0 12px;
+vertical-align:middle}
+.stakes{max-width:560px}.barcell{width:180px}.bar{display:inline-block;height:10px;background:#6b7280}
+tr.rejected td{color:#c62828}code{font-size:12px}ul.files{font-size:13px;color:#444}
+"""
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<meta name="viewport" content="width=device-width, initial-scale=1"><style>{style}</style></head>
+<body>
+{defs}
+{banner}
+<main>
+<h2>Elements</h2>
+{table}
+<p class="legend">Colours against the tolerance:
+<span class="sw" style="background:#1a7f37"></span>within
+<span class="sw" style="background:#d4860b"></span>up to twice
+<span class="sw" style="background:#c62828"></span>beyond. Offsets are the mean displacement
+as-built minus planned, project frame.</p>
+{sections}
+<h2>Registration</h2>
+{registration}
+<h2>Inputs</h2>
+<ul class="files">{files}</ul>
+<p class="legend">Checked at {checked_at} by FrameVision.</p>
+</main>
+</body></html>
+"""

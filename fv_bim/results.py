@@ -1,0 +1,166 @@
+"""What a check produces: the registration, per-element deviations, and the whole run.
+
+These are plain records shared by the steps of ``fv check``: :mod:`fv_bim.register` makes the
+:class:`Registration`, :mod:`fv_bim.deviation` the :class:`ElementCheck` records,
+:mod:`fv_bim.writeback` turns each :class:`Deviation` into the ``FV_AsBuiltDeviation``
+property set and :mod:`fv_bim.report` into the JSON and HTML reports. Lengths are metres;
+points are in the project frame unless a field says otherwise.
+
+Example:
+    >>> import datetime
+    >>> dev = Deviation(hausdorff=0.012, mean=0.006, rms=0.007, offset=np.array([0.005, 0, 0]),
+    ...                 tolerance=0.02, registration_rms=0.002, matched_vertices=8,
+    ...                 capture_source="scan.npz", method="FrameVision plane-growing",
+    ...                 checked_at=datetime.datetime(2026, 12, 13, tzinfo=datetime.timezone.utc))
+    >>> dev.within_tolerance
+    True
+    >>> dev.to_json()["HausdorffDistance"], dev.to_json()["CheckedAt"]
+    (0.012, '2026-12-13T00:00:00+00:00')
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+
+import numpy as np
+
+__all__ = ["Registration", "Deviation", "ElementCheck", "CheckRun", "PSET_NAME", "PSET_LENGTHS"]
+
+PSET_NAME = "FV_AsBuiltDeviation"
+#: The property set's length properties (IfcLengthMeasure in project units), in DESIGN.md order.
+PSET_LENGTHS = (
+    "HausdorffDistance", "MeanDeviation", "RMSDeviation", "OffsetX", "OffsetY", "OffsetZ",
+    "Tolerance", "RegistrationRMS",
+)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Registration:
+    """The camera→project transform found from staked reference points.
+
+    matrix : (4, 4) float64, maps camera-frame points (metres) to project-frame points (metres).
+    rms : metres, RMS of the used stakes' residuals. residuals : stake name → metres (every
+    stake, used or not). rejected : names of stakes left out as wrong. scale : 1.0 for a rigid
+    fit, the fitted scale for a similarity.
+    """
+
+    matrix: np.ndarray
+    rms: float
+    residuals: dict[str, float]
+    rejected: tuple[str, ...] = ()
+    scale: float = 1.0
+
+    def to_project(self, points: np.ndarray) -> np.ndarray:
+        """(..., 3) camera-frame points → project frame, metres."""
+        p = np.asarray(points, np.float64)
+        return p @ self.matrix[:3, :3].T + self.matrix[:3, 3]
+
+    def to_camera(self, points: np.ndarray) -> np.ndarray:
+        """(..., 3) project-frame points → camera frame, metres."""
+        inverse = np.linalg.inv(self.matrix)
+        p = np.asarray(points, np.float64)
+        return p @ inverse[:3, :3].T + inverse[:3, 3]
+
+    def to_json(self) -> dict:
+        """DESIGN.md's transform JSON."""
+        return {
+            "matrix": self.matrix.tolist(),
+            "rms": self.rms,
+            "residuals": dict(self.residuals),
+            "rejected": list(self.rejected),
+            "scale": self.scale,
+        }
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Deviation:
+    """The as-built deviation of one element: the fields of ``FV_AsBuiltDeviation``.
+
+    hausdorff, mean, rms : metres, between matched measured and planned vertices.
+    offset : (3,) float64, metres, project frame: mean displacement, as-built minus planned.
+    tolerance, registration_rms : metres. checked_at : timezone-aware.
+    """
+
+    hausdorff: float
+    mean: float
+    rms: float
+    offset: np.ndarray
+    tolerance: float
+    registration_rms: float
+    matched_vertices: int
+    capture_source: str
+    method: str
+    checked_at: datetime.datetime
+
+    @property
+    def within_tolerance(self) -> bool:
+        return bool(self.hausdorff <= self.tolerance)
+
+    def to_json(self) -> dict:
+        """The property set's names and values (lengths in metres, time as ISO 8601)."""
+        lengths = (self.hausdorff, self.mean, self.rms, *map(float, self.offset), self.tolerance,
+                   self.registration_rms)
+        return {
+            **{name: float(value) for name, value in zip(PSET_LENGTHS, lengths, strict=True)},
+            "WithinTolerance": self.within_tolerance,
+            "MatchedVertices": int(self.matched_vertices),
+            "CaptureSource": self.capture_source,
+            "Method": self.method,
+            "CheckedAt": self.checked_at.isoformat(),
+        }
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ElementCheck:
+    """One checked element (an assembly, or a member whose face was measured).
+
+    planned, measured : (M, 3) float64, metres, project frame — the matched vertices, row i of
+    one paired with row i of the other. planned_loops, measured_loops : the planned face and
+    the measured outline as loops (outer first), project frame. planned_px, measured_px : the
+    same loops in the depth image, (K, 2) (u, v) pixels. seed : the pixel the plane grew from.
+    members : the measured members' own checks (empty for a member).
+    """
+
+    global_id: str
+    ifc_class: str
+    name: str | None
+    deviation: Deviation
+    planned: np.ndarray
+    measured: np.ndarray
+    planned_loops: tuple[np.ndarray, ...] = ()
+    measured_loops: tuple[np.ndarray, ...] = ()
+    planned_px: tuple[np.ndarray, ...] = ()
+    measured_px: tuple[np.ndarray, ...] = ()
+    seed: tuple[int, int] | None = None
+    members: tuple[ElementCheck, ...] = ()
+
+    def to_json(self) -> dict:
+        """The report entry: identity plus the property set's fields."""
+        return {"global_id": self.global_id, "ifc_class": self.ifc_class, "name": self.name,
+                **self.deviation.to_json()}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CheckRun:
+    """A whole ``fv check``: inputs, registration, the filtered depth and the element checks.
+
+    depth : (H, W) float64, metres, NaN = no data (the filtered capture, for pictures).
+    """
+
+    model_path: str
+    capture_path: str
+    registration: Registration
+    depth: np.ndarray
+    elements: tuple[ElementCheck, ...]
+    tolerance: float
+    checked_at: datetime.datetime
+
+    @property
+    def all_checks(self) -> tuple[ElementCheck, ...]:
+        """Every checked element, each assembly followed by its measured members."""
+        return tuple(c for element in self.elements for c in (element, *element.members))
+
+    @property
+    def passed(self) -> bool:
+        return all(c.deviation.within_tolerance for c in self.all_checks)

@@ -1,0 +1,287 @@
+"""Robot target points: where to fasten sheathing on the side of a frame a camera sees.
+
+For each member with a face on the chosen side (:func:`fv_bim.faces.frame_face`), the
+member's centre line on that face is its face's long axis (the oriented bounding
+rectangle's), cut to the face (a member made of several separate solids gets one line per
+piece, numbered on from the previous one); targets lie on it from ``edge`` in from one end to
+``edge`` in from the other, no more than ``spacing`` apart (evenly spaced, so both end
+distances hold). A member whose centre line is shorter than twice ``edge`` gets none and is
+listed in ``skipped``.
+
+Frames: targets are computed in the project frame (metres). With a ``transform``, a (4, 4)
+rigid matrix that maps *output* coordinates to project coordinates (what ``fv register``
+writes: camera -> project; or robot base -> project), they are given in the output frame:
+``p_out = inverse(transform) @ p_project``. Without ``toward``, a transform also chooses the
+side: the one facing the output frame's origin (the camera or robot).
+
+Example: the square sample frame, 0.3 m spacing, in project coordinates.
+
+    >>> from fv_bim.model import open_model
+    >>> from fv_samples import sample_path
+    >>> model = open_model(sample_path("square_extrusion.ifc"))
+    >>> frame = model.file.by_type("IfcElementAssembly")[0]
+    >>> targets = target_points(model, frame, spacing=0.3)
+    >>> len(targets.points), [p.index for p in targets.points[:4]]
+    (14, [0, 1, 2, 3])
+    >>> targets.points[0].position.round(4).tolist()
+    [12.0173, 5.01, 3.0445]
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from .errors import ElementError, FvError
+from .faces import FacePolygon, choose_side, face_polygon, planar_faces, unite
+
+__all__ = ["TargetPoint", "Targets", "target_points", "load_transform", "targets_json"]
+
+#: How far a transform's rotation may be from orthonormal (and its last row from 0 0 0 1).
+RIGID_TOL = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class TargetPoint:
+    """One target: ``position`` (3,) float64 metres in the output frame; ``member`` the
+    member's GlobalId and ``name`` its Name; ``face`` the index of the chosen plane group in
+    :func:`fv_bim.faces.planar_faces` order; ``index`` 0, 1, ... along the centre line."""
+
+    member: str
+    name: str | None
+    face: int
+    index: int
+    position: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Targets:
+    """The targets on one side of a frame.
+
+    ``points``: member by member in the file's order, then along each member;
+    ``normal``: (3,) the side's outward normal in the output frame (the approach direction
+    is ``-normal``);
+    ``face``: the side as a :class:`fv_bim.faces.FacePolygon` (project frame);
+    ``face_index``: its index in :func:`fv_bim.faces.planar_faces` order; ``transform``:
+    (4, 4) output -> project (identity for the project frame); ``frame``: "project" or
+    "transform"; ``skipped``: (member GlobalId, reason) for members without targets.
+    """
+
+    element: str
+    points: tuple[TargetPoint, ...]
+    normal: np.ndarray
+    face: FacePolygon
+    face_index: int
+    transform: np.ndarray
+    frame: str
+    spacing: float
+    edge: float
+    skipped: tuple[tuple[str, str], ...]
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 3) float64 metres, output frame."""
+        return np.array([p.position for p in self.points], dtype=float).reshape(-1, 3)
+
+
+def target_points(
+    model,
+    element,
+    *,
+    spacing: float = 0.15,
+    edge: float = 0.02,
+    toward: np.ndarray | None = None,
+    transform: np.ndarray | None = None,
+) -> Targets:
+    """Targets along each member's centre line on the side of ``element`` a camera sees.
+
+    ``model``: :class:`fv_bim.model.Model`; ``element``: an assembly, elemented wall or
+    member (entity or GlobalId); ``spacing``: the largest distance between neighbouring
+    targets, metres, > 0; ``edge``: distance of the first and last target from the member's
+    ends, metres, >= 0; ``toward``: (3,) direction from the frame to the camera, project
+    frame; ``transform``: (4, 4) rigid output -> project (see the module docstring).
+    """
+    spacing, edge = _check_lengths(spacing, edge)
+    matrix = np.eye(4) if transform is None else _check_rigid(np.asarray(transform, dtype=float))
+    entity = model.by_guid(element) if isinstance(element, str) else element
+    groups = planar_faces(model, entity)
+    seen_from = matrix[:3, 3] if transform is not None and toward is None else None
+    try:
+        index = choose_side(groups, toward=toward, seen_from=seen_from)
+    except ElementError as error:
+        raise ElementError(f"{model.path.name}: {entity.GlobalId}: {error}") from None
+    face = face_polygon(groups[index])
+    inverse = np.linalg.inv(matrix)
+    points, skipped = [], []
+    for member in sorted(face.members, key=lambda gid: model.by_guid(gid).id()):
+        lines = _centre_lines(face, member)
+        xy = [_along(line, spacing, edge) for line in lines]
+        if not sum(len(part) for part in xy):
+            longest = max((line.length for line in lines), default=0.0)
+            skipped.append(
+                (
+                    member,
+                    f"its centre line ({longest:.3f} m) is shorter than twice the edge "
+                    f"distance ({edge:g} m)",
+                )
+            )
+            continue
+        name = model.by_guid(member).Name
+        for k, position in enumerate(face.from_plane(np.vstack(xy))):
+            out = (inverse @ np.append(position, 1.0))[:3]
+            points.append(TargetPoint(member, name, index, k, out))
+    return Targets(
+        element=entity.GlobalId,
+        points=tuple(points),
+        normal=inverse[:3, :3] @ face.normal,
+        face=face,
+        face_index=index,
+        transform=matrix,
+        frame="project" if transform is None else "transform",
+        spacing=spacing,
+        edge=edge,
+        skipped=tuple(skipped),
+    )
+
+
+def _check_lengths(spacing, edge) -> tuple[float, float]:
+    try:
+        spacing, edge = float(spacing), float(edge)
+    except (TypeError, ValueError):
+        raise FvError(f"spacing and edge must be numbers, got {spacing!r} and {edge!r}.") from None
+    if not math.isfinite(spacing) or spacing <= 0:
+        raise FvError(f"spacing must be a positive length in metres, got {spacing:g}.")
+    if not math.isfinite(edge) or edge < 0:
+        raise FvError(f"edge must be a length of 0 or more metres, got {edge:g}.")
+    return spacing, edge
+
+
+def _centre_lines(face: FacePolygon, member: str) -> list[shapely.LineString]:
+    """The member's centre lines on the face, one per separate piece of its face (a member
+    may hold several solids), in the face's 2-D frame, each pointing +x (or +y)."""
+    rings = [
+        shapely.Polygon(face.to_plane(f.loops[0]), [face.to_plane(h) for h in f.loops[1:]])
+        for f in face.group.faces
+        if f.member == member
+    ]
+    shape = unite([shapely.make_valid(r) for r in rings])
+    pieces = [g for g in getattr(shape, "geoms", [shape]) if isinstance(g, shapely.Polygon)]
+    pieces.sort(key=lambda g: (round(g.centroid.x, 6), round(g.centroid.y, 6)))
+    lines = (_long_axis(piece) for piece in pieces if not piece.is_empty)
+    return [line for line in lines if line is not None]
+
+
+def _long_axis(shape: shapely.Polygon) -> shapely.LineString | None:
+    """The long axis of the shape's oriented bounding rectangle, cut to the shape."""
+    corners = np.asarray(shapely.oriented_envelope(shape).exterior.coords)[:4]
+    sides = np.roll(corners, -1, axis=0) - corners
+    lengths = np.linalg.norm(sides, axis=1)
+    long = int(np.argmax(lengths))
+    direction = sides[long] / lengths[long]
+    if direction[0] < -1e-9 or (abs(direction[0]) <= 1e-9 and direction[1] < 0):
+        direction = -direction
+    centre = corners.mean(axis=0)
+    reach = lengths[long]
+    axis = shapely.LineString([centre - reach * direction, centre + reach * direction])
+    cut = shape.intersection(axis)
+    segments = [g for g in getattr(cut, "geoms", [cut]) if isinstance(g, shapely.LineString)]
+    segments = [g for g in segments if g.length > 0]
+    if not segments:
+        return None
+    start, end = np.asarray(max(segments, key=lambda g: g.length).coords)[[0, -1]]
+    if (end - start) @ direction < 0:
+        start, end = end, start
+    return shapely.LineString([start, end])
+
+
+def _along(line: shapely.LineString, spacing: float, edge: float) -> np.ndarray:
+    """(N, 2) points from ``edge`` after the start to ``edge`` before the end, <= spacing apart."""
+    usable = line.length - 2 * edge
+    if usable < -1e-12:
+        return np.empty((0, 2))
+    count = max(1, math.ceil(usable / spacing - 1e-9) + 1) if usable > 1e-12 else 1
+    distances = edge + np.linspace(0.0, max(usable, 0.0), count)
+    start, end = np.asarray(line.coords)
+    unit = (end - start) / line.length
+    return start + distances[:, None] * unit
+
+
+def _check_rigid(matrix: np.ndarray, source: str = "transform") -> np.ndarray:
+    if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
+        raise FvError(
+            f"{source}: expected a 4x4 matrix of finite numbers, got shape {matrix.shape}."
+        )
+    rotation = matrix[:3, :3]
+    rigid = np.allclose(rotation.T @ rotation, np.eye(3), atol=RIGID_TOL)
+    if (
+        not rigid
+        or not np.allclose(matrix[3], [0, 0, 0, 1], atol=RIGID_TOL)
+        or np.linalg.det(rotation) < 0
+    ):
+        raise FvError(
+            f"{source}: expected a rigid 4x4 transform (a rotation and a translation, "
+            "last row 0 0 0 1)."
+        )
+    return matrix
+
+
+def load_transform(path: str | os.PathLike) -> np.ndarray:
+    """Read a (4, 4) float64 rigid transform, output -> project, metres.
+
+    The file is ``fv register``'s transform JSON (``{"matrix": 4x4 camera -> project, ...}``)
+    or a plain JSON list of 4 rows of 4 numbers.
+
+    Example:
+        >>> import json, tempfile
+        >>> path = tempfile.mkdtemp() + "/t.json"
+        >>> rows = [[1, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+        >>> _ = open(path, "w").write(json.dumps(rows))
+        >>> load_transform(path)[:3, 3].tolist()
+        [2.0, 0.0, 0.0]
+    """
+    path = Path(path)
+    try:
+        payload = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FvError(f"{path}: no such transform file.") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise FvError(f"{path}: cannot be read as transform JSON ({error}).") from None
+    rows = payload.get("matrix") if isinstance(payload, dict) else payload
+    try:
+        matrix = np.array(rows, dtype=float)
+    except (TypeError, ValueError):
+        matrix = np.empty((0,))
+    if matrix.shape != (4, 4):
+        raise FvError(f'{path}: expected {{"matrix": [[...4 numbers...] x 4]}} or a 4x4 JSON list.')
+    return _check_rigid(matrix, str(path))
+
+
+def targets_json(targets: Targets, *, file: str | None = None) -> dict:
+    """The targets as the ``fv targets --json`` payload (metres, output frame)."""
+    return {
+        "file": file,
+        "element": targets.element,
+        "frame": targets.frame,
+        "units": "m",
+        "spacing": targets.spacing,
+        "edge": targets.edge,
+        "transform": targets.transform.tolist(),
+        "face": {"index": targets.face_index, "normal": targets.normal.tolist()},
+        "points": [
+            {
+                "member": p.member,
+                "name": p.name,
+                "face": p.face,
+                "index": p.index,
+                "xyz": p.position.tolist(),
+            }
+            for p in targets.points
+        ],
+        "skipped": [{"global_id": g, "reason": r} for g, r in targets.skipped],
+    }

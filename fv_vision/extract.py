@@ -1,0 +1,63 @@
+"""The whole vision method in one call: a capture and a seed pixel in, the frame's outline out.
+
+This is the chain of the paper — filter the frames, grow a plane from the seed, reduce it to
+polygons and lift their corners into 3D — with each step's result kept, so a caller can show
+the region or the filtered depth beside the outline.
+
+Example: a simulated 0.8 m square frame 1 m in front of a D455, seeded on its top plate.
+
+    >>> from fv_vision import sim
+    >>> scene = sim.simulate_capture(sim.paper_frame("square"), sim.pose_facing(1.0), frames=5)
+    >>> u, v = scene.capture.intrinsics.project(scene.truth_outer.mean(axis=0) + [0, -0.355, 0])
+    >>> result = extract_frame(scene.capture, (int(u), int(v)))
+    >>> len(result.outline.outer), len(result.outline.holes)
+    (4, 1)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .camera import sensor_for_device
+from .capture import Capture
+from .filters import filter_capture
+from .outline import FrameOutline, extract_outline
+from .plane import PlaneRegion, grow_plane
+
+__all__ = ["Extraction", "extract_frame"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Extraction:
+    """What :func:`extract_frame` found, step by step.
+
+    depth : (H, W) float64, metres, NaN where no data — the filtered image the plane grew on.
+    region : the grown :class:`~fv_vision.plane.PlaneRegion`.
+    outline : the :class:`~fv_vision.outline.FrameOutline`, metres, camera frame.
+    """
+
+    depth: np.ndarray
+    region: PlaneRegion
+    outline: FrameOutline
+
+
+def extract_frame(
+    capture: Capture,
+    seed: tuple[int, int],
+    *,
+    depth: np.ndarray | None = None,
+) -> Extraction:
+    """Measure the planar face of a frame that contains ``seed`` = (u, v), pixels.
+
+    ``depth`` is an already filtered image of ``capture`` ((H, W) float64 metres, NaN = no
+    data); pass it when several seeds are measured in one capture so the frames are filtered
+    once.
+    """
+    if depth is None:
+        depth = filter_capture(capture)
+    sensor = sensor_for_device(capture.device)
+    region = grow_plane(depth, capture.intrinsics, seed, sensor=sensor)
+    outline = extract_outline(region, capture.intrinsics)
+    return Extraction(depth=depth, region=region, outline=outline)

@@ -1,0 +1,701 @@
+"""Grow the plane of a frame's face from one seed pixel of a depth image.
+
+This is the paper's plane extraction, done on the depth image itself rather than on a point
+cloud: start from a plane fitted around the seed, take every pixel whose surface normal is
+within ``max_angle_deg`` of the plane's and whose depth is within ``k`` sigma of the plane
+along its camera ray, keep the connected piece that holds the seed, refit the plane to it,
+and repeat until the region stops changing.
+
+Every threshold is derived from the depth camera's noise, which grows with the square of
+the depth: ``sigma(z) = sensor.depth_rms(z, fx)`` for one frame, times a noise scale that is
+measured in the image around the seed (a filtered image of 30 frames is several times
+quieter than one frame). So the same settings separate a board from a wall 0.1 m behind it
+at 1 m and at 3 m, on one frame or on thirty.
+
+Real D4xx images have holes and flying pixels. The connected piece is found with holes of
+up to ``2 * gap`` pixels bridged (the mask itself never holds a pixel without depth), and
+normals are smoothed over a small window, so isolated bad pixels do not stop the growth.
+Pixels at the region's edges whose normals are smeared by that window are given back when
+their depth lies on the plane.
+
+For speed, a first pass over the whole image with the depth test alone bounds the region;
+normals and the refits are computed inside that box only (and over the whole image when
+the region reaches the box's edge).
+
+Example: a 100 x 80 pixel panel turned 30 degrees, in front of a wall 2.5 m away.
+
+    >>> from fv_vision.camera import Intrinsics
+    >>> cam = Intrinsics(width=160, height=120, fx=100.0, fy=100.0, ppx=80.0, ppy=60.0)
+    >>> normal = np.array([np.sin(np.radians(30)), 0.0, -np.cos(np.radians(30))])
+    >>> rays = cam.rays(*np.meshgrid(np.arange(160.0), np.arange(120.0)))
+    >>> depth = np.full((120, 160), 2.5)
+    >>> depth[20:100, 30:130] = 1.3 / -(rays[20:100, 30:130] @ normal)
+    >>> region = grow_plane(depth, cam, (80, 60))
+    >>> region.pixels, region.touches_border
+    (8000, False)
+    >>> (np.round(region.normal, 6) + 0.0).tolist(), round(region.d, 6)
+    ([0.5, 0.0, -0.866025], 1.3)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import warnings
+
+import cv2
+import numpy as np
+
+from .camera import D455, Intrinsics, StereoSensor
+from .errors import FvWarning, RegionError, SeedError
+from .filters import _check_image
+
+__all__ = ["PlaneRegion", "grow_plane", "fit_plane"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlaneRegion:
+    """The pixels of one plane grown from a seed, and the plane fitted to them.
+
+    mask : (H, W) bool, pixels on the plane, connected to the seed (holes bridged); never a
+        pixel without depth.
+    normal : (3,) float64 unit, camera frame, pointing towards the camera (normal[2] < 0).
+    d : metres; the plane is ``normal . p + d = 0``, so d > 0 for a plane in front.
+    rms : metres, RMS orthogonal distance of the region's points to the plane.
+    seed : (u, v) pixel actually used (after snapping onto depth).
+    pixels : mask.sum().
+    touches_border : the region comes within ``gap`` pixels of the image border, so the
+        surface may go on beyond it and its outline may be cut.
+    noise : the noise scale the thresholds used, a multiple of the sensor's one-frame sigma.
+    """
+
+    mask: np.ndarray
+    normal: np.ndarray
+    d: float
+    rms: float
+    seed: tuple[int, int]
+    pixels: int
+    touches_border: bool
+    noise: float = 1.0
+
+
+def grow_plane(
+    depth: np.ndarray,
+    intrinsics: Intrinsics,
+    seed: tuple[int, int],
+    *,
+    sensor: StereoSensor = D455,
+    k: float = 3.0,
+    max_angle_deg: float = 30.0,
+    noise: float | None = None,
+    gap: int = 3,
+    snap: int = 5,
+    normal_radius: int = 2,
+    max_iterations: int = 12,
+) -> PlaneRegion:
+    """The plane region that holds ``seed``, grown over a filtered depth image.
+
+    depth : (H, W) float64, metres, NaN where no data (the size of ``intrinsics``). Not modified.
+    seed : (u, v) pixel = (column, row). A seed without depth moves to the nearest pixel with
+        depth within ``snap`` pixels; :class:`~fv_vision.errors.SeedError` if there is none or
+        the seed is outside the image.
+    sensor : sets sigma(z) = ``sensor.depth_rms(z, intrinsics.fx)``, metres.
+    k : a pixel is on the plane when its depth is within ``k * noise * sigma(z)`` of the
+        plane's along its ray ...
+    max_angle_deg : ... and its normal (from a window of ``4 normal_radius + 1`` pixels) is
+        within this angle of the plane's.
+    noise : the image's noise as a multiple of the one-frame sigma; when None it is measured
+        around the seed and on the region (robustly), and clamped to [0.2, 3].
+    gap : holes (no depth) up to ``2 gap`` pixels wide do not split the region.
+    max_iterations : refits at most; growth stops earlier when the region settles (changes
+        by 0.1 % or less).
+
+    Warns :class:`~fv_vision.errors.FvWarning` when the region touches the image border.
+    Raises :class:`~fv_vision.errors.RegionError` when no plane can be fitted at the seed.
+    """
+    z = _check_image(depth, intrinsics)
+    _check_options(k, max_angle_deg, noise, gap, snap, normal_radius, max_iterations)
+    seed = _snap_seed(z, seed, snap)
+    image = _Scene.whole(z, intrinsics, sensor, normal_radius)
+    normal, offset, measured = _fit_seed_window(image, seed, k)
+    scale = _clamp_noise(measured) if noise is None else float(noise)
+    # The seed window's plane is only good near the seed: the coarse pass takes at least the
+    # one-frame sigma, so that a refit on a large region replaces it.
+    loose = k * max(scale, 1.0)
+    settings = _Growth(k, scale, 0.0, gap, max_iterations)
+    coarse, normal, offset, factor = _coarse_region(image, seed, normal, offset, loose, settings)
+    if noise is None and coarse.sum() >= 3:
+        coarse_scene = image.thin(factor)
+        scale = _clamp_noise(max(measured, coarse_scene.noise_scale(coarse, normal, offset)))
+        settings = dataclasses.replace(settings, scale=scale)
+    angle = max(max_angle_deg, _normal_noise_deg(image, seed, scale))
+    settings = dataclasses.replace(settings, cos_max=math.cos(math.radians(angle)))
+    margin = factor + 2 * image.reach + gap + 2
+    scene = image.crop(_bounding_box(coarse, factor, seed, margin))
+    measured = measured if noise is None else None
+    # After a coarse pass over a thinned image the plane is fitted to a large region already.
+    settings = dataclasses.replace(settings, loose_first=factor == 1)
+    grown = _grow(scene, seed, normal, offset, measured, settings)
+    if grown is not None and scene is not image and scene.cut(grown[0], gap + 1):
+        grown = _grow(image, seed, normal, offset, measured, settings)
+        scene = image
+    if grown is None:
+        raise RegionError(
+            f"seed ({seed[0]}, {seed[1]}): no plane grows from it; pick a pixel inside a flat "
+            "surface."
+        )
+    mask, normal, offset, scale = grown
+    normal, offset, rms = scene.fit(mask)
+    mask = scene.paste(mask)
+    touches = _touches_border(mask, gap)
+    if touches:
+        warnings.warn(
+            f"seed ({seed[0]}, {seed[1]}): the plane region reaches the image border; its "
+            "outline may be cut.",
+            FvWarning,
+            stacklevel=2,
+        )
+    return PlaneRegion(
+        mask=mask,
+        normal=normal,
+        d=offset,
+        rms=rms,
+        seed=seed,
+        pixels=int(mask.sum()),
+        touches_border=touches,
+        noise=scale,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class _Growth:
+    k: float
+    scale: float
+    cos_max: float
+    gap: int
+    max_iterations: int
+    loose_first: bool = True  # the first pass takes at least the one-frame sigma
+
+
+def _grow(
+    scene: _Scene,
+    seed: tuple[int, int],
+    normal: np.ndarray,
+    offset: float,
+    measured: float | None,
+    settings: _Growth,
+) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+    """Grow, refit and repeat inside ``scene``: (mask, normal, d, noise scale), or None.
+
+    ``measured`` is the seed window's noise scale, or None when the scale is fixed.
+    """
+    local = scene.local(seed)
+    scale = settings.scale
+    mask = None
+    for iteration in range(settings.max_iterations):
+        loose = iteration == 0 and settings.loose_first
+        sigmas = settings.k * (max(scale, 1.0) if loose else scale)
+        candidates = scene.on_plane(normal, offset, sigmas) & scene.facing(normal, settings.cos_max)
+        grown = _seed_component(candidates, scene.bridgeable, local, settings.gap)
+        if grown.sum() < 3:
+            break
+        settled = mask is not None and np.count_nonzero(grown ^ mask) <= 0.005 * grown.sum()
+        mask = grown
+        normal, offset, _ = scene.fit(mask)
+        if measured is not None:
+            scale = _clamp_noise(max(measured, scene.noise_scale(mask, normal, offset)))
+        if settled:
+            break
+    if mask is None or mask.sum() < 3:
+        return None
+    on_plane = scene.on_plane(normal, offset, settings.k * scale)
+    mask = _complete_edges(mask, on_plane, scene, local, settings.gap)
+    return mask, normal, offset, scale
+
+
+def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Total least squares plane through points: (normal, d, rms).
+
+    points : (N, 3) float64, metres, camera frame, N >= 3. The normal (3,) is unit and faces
+    the camera (``normal . p + d = 0`` with d > 0 for a plane in front of it); rms is the RMS
+    orthogonal distance, metres.
+
+    >>> normal, d, rms = fit_plane(np.array([[0, 0, 2.0], [1, 0, 2], [0, 1, 2], [1, 1, 2]]))
+    >>> normal.tolist(), d, rms
+    ([0.0, 0.0, -1.0], 2.0, 0.0)
+    """
+    points = np.asarray(points, np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 3:
+        raise RegionError(f"points are {points.shape}; expected (N, 3) with N >= 3 to fit a plane.")
+    return _fit_columns(np.ascontiguousarray(points.T))
+
+
+def _fit_columns(columns: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """:func:`fit_plane` of (3, N) float64 coordinates: (normal, d, rms)."""
+    count = columns.shape[1]
+    # Moments about one of the points keep the sums small; rows of a (3, N) array sum fast
+    # where the columns of an (N, 3) array do not.
+    origin = columns[:, 0].copy()
+    moved = columns - origin[:, None]
+    first = moved.sum(axis=1)
+    scatter = moved @ moved.T - np.outer(first, first) / count
+    values, vectors = np.linalg.eigh(scatter)
+    normal = vectors[:, 0]
+    offset = -float(normal @ (origin + first / count))
+    if offset < 0:
+        normal, offset = -normal, -offset
+    rms = math.sqrt(max(float(values[0]), 0.0) / count)
+    return normal + 0.0, offset, rms  # + 0.0 turns -0.0 into 0.0
+
+
+def _normal_noise_deg(image: _Scene, seed: tuple[int, int], scale: float) -> float:
+    """Three times the normals' angular noise at the seed's depth, degrees, at most 60.
+
+    A normal is the difference of two (2r+1)^2 box means 2r pixels apart; with depth noise
+    ``scale * sigma(z)`` its angle varies by about sqrt(2) (sigma / z) fx / (2r (2r + 1)).
+    Noisy images (one frame of a far wall) get a wider angle, so the angle test does not
+    cut the region into islands; the depth test still bounds it.
+    """
+    r = image.radius
+    relative = float(image.relative[seed[1], seed[0]]) * scale
+    noise = math.sqrt(2.0) * relative * image.intrinsics.fx / (2 * r * (2 * r + 1))
+    return min(3.0 * math.degrees(math.atan(noise)), 60.0)
+
+
+def _coarse_region(
+    image: _Scene,
+    seed: tuple[int, int],
+    normal: np.ndarray,
+    offset: float,
+    sigmas: float,
+    settings: _Growth,
+) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """Grow on every ``factor``-th pixel with the depth test alone: (mask, normal, d, factor).
+
+    It bounds the region and replaces the seed window's plane, which is only good near the
+    seed, at a small part of the cost of a full-size pass. The mask is on the coarse grid
+    (pixel (i, j) is image pixel (factor i, factor j)); a small image is not thinned.
+    """
+    height, width = image.shape
+    factor = max(1, int(math.sqrt(height * width / _COARSE_PIXELS)))
+    coarse = image.thin(factor)
+    local = (seed[0] // factor, seed[1] // factor)
+    gap = max(1, round(settings.gap / factor))
+    holes = ~coarse.valid
+    mask = np.zeros(coarse.shape, bool)
+    for _ in range(settings.max_iterations):
+        grown = _seed_component(coarse.on_plane(normal, offset, sigmas), holes, local, gap)
+        if grown.sum() < 3:
+            break
+        settled = np.count_nonzero(grown ^ mask) <= 0.002 * grown.sum()
+        mask = grown
+        normal, offset, _ = coarse.fit(mask)
+        if settled:
+            break
+    return mask, normal, offset, factor
+
+
+# The coarse pass thins the image to about this many pixels (3 x 3 thinning at 848 x 480).
+_COARSE_PIXELS = 30_000
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Scene:
+    """A box of the depth image with what every growing step reads from it.
+
+    Arrays are (h, w) for the box at ``origin`` = (row, column) in the (H, W) image;
+    float32 where only thresholds are taken from them, float64 where points are fitted.
+    """
+
+    depth32: np.ndarray  # float32 metres, NaN = no data
+    valid: np.ndarray  # bool
+    ray_x: np.ndarray  # float32, x / z of each pixel's ray
+    ray_y: np.ndarray  # float32, y / z
+    relative: np.ndarray  # float32, one-frame noise over depth, sigma(z) / z
+    image_depth: np.ndarray  # (H, W) float64 metres, the whole image, for fitting points
+    image_rays: tuple[np.ndarray, np.ndarray]  # the whole image's ray x / z and y / z, float64
+    intrinsics: Intrinsics
+    radius: int
+    origin: tuple[int, int] = (0, 0)  # image row and column of the box's first pixel
+    step: int = 1  # image pixels from one box pixel to the next
+
+    _BOX = ("depth32", "valid", "ray_x", "ray_y", "relative")
+
+    @classmethod
+    def whole(
+        cls, z: np.ndarray, intrinsics: Intrinsics, sensor: StereoSensor, radius: int
+    ) -> _Scene:
+        rays, ray_x, ray_y = _rays(intrinsics)
+        depth32 = z.astype(np.float32)
+        # StereoSensor's noise is quadratic in depth, so sigma / z is linear in it.
+        per_metre = np.float32(sensor.depth_rms(1.0, intrinsics.fx))
+        return cls(
+            depth32=depth32,
+            valid=np.isfinite(depth32),
+            ray_x=ray_x,
+            ray_y=ray_y,
+            relative=per_metre * depth32,
+            image_depth=z,
+            image_rays=rays,
+            intrinsics=intrinsics,
+            radius=radius,
+        )
+
+    def crop(self, box: tuple[slice, slice]) -> _Scene:
+        """The scene inside ``box`` (rows, columns of this whole-image scene)."""
+        if box == (slice(0, self.shape[0]), slice(0, self.shape[1])):
+            return self
+        fields = {name: np.ascontiguousarray(getattr(self, name)[box]) for name in self._BOX}
+        origin = (box[0].start, box[1].start)
+        return dataclasses.replace(self, **fields, origin=origin)
+
+    def thin(self, factor: int) -> _Scene:
+        """Every ``factor``-th pixel of each row and column of this whole-image scene."""
+        if factor == 1:
+            return self
+        grid = (slice(None, None, factor), slice(None, None, factor))
+        fields = {name: np.ascontiguousarray(getattr(self, name)[grid]) for name in self._BOX}
+        return dataclasses.replace(self, **fields, step=factor)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth32.shape
+
+    @property
+    def reach(self) -> int:
+        """Pixels from a pixel to the farthest one its normal depends on."""
+        return 2 * self.radius
+
+    @functools.cached_property
+    def normals(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The normals' x, y, z: (h, w) float32 unit, towards the camera, NaN = unknown."""
+        return _normals(
+            self.depth32, self.valid, self.ray_x, self.ray_y, self.intrinsics, self.radius
+        )
+
+    @functools.cached_property
+    def bridgeable(self) -> np.ndarray:
+        """(h, w) bool: no depth or no normal, the holes a region may be bridged over."""
+        return ~self.valid | np.isnan(self.normals[2])
+
+    def local(self, pixel: tuple[int, int]) -> tuple[int, int]:
+        """An image pixel (u, v) in this box's coordinates."""
+        return pixel[0] - self.origin[1], pixel[1] - self.origin[0]
+
+    def paste(self, mask: np.ndarray) -> np.ndarray:
+        """This box's (h, w) mask placed in a whole-image one (H, W)."""
+        full = np.zeros(self.intrinsics.shape, bool)
+        row, col = self.origin
+        full[row : row + mask.shape[0], col : col + mask.shape[1]] = mask
+        return full
+
+    def cut(self, mask: np.ndarray, margin: int) -> bool:
+        """Whether ``mask`` comes within ``margin`` pixels of a box side inside the image."""
+        height, width = self.intrinsics.shape
+        row, col = self.origin
+        h, w = mask.shape
+        return bool(
+            (row > 0 and mask[:margin].any())
+            or (row + h < height and mask[-margin:].any())
+            or (col > 0 and mask[:, :margin].any())
+            or (col + w < width and mask[:, -margin:].any())
+        )
+
+    def on_plane(self, normal: np.ndarray, offset: float, sigmas: float) -> np.ndarray:
+        """Pixels whose depth is within ``sigmas`` one-frame sigma of the plane's, (h, w) bool.
+
+        On the plane, inverse depth is ``a x + b y + c`` with (a, b, c) = -normal / d, and
+        ``z q - 1`` is the depth's error over the plane's depth.
+        """
+        return np.abs(self.relative_error(normal, offset)) <= np.float32(sigmas) * self.relative
+
+    def relative_error(
+        self, normal: np.ndarray, offset: float, index: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(z - z_plane) / z_plane of every pixel (h, w), or of those at flat ``index`` (N,)."""
+        a, b, c = (-np.asarray(normal, np.float64) / max(offset, 1e-12)).astype(np.float32)
+        if index is None:
+            inverse = cv2.addWeighted(self.ray_x, float(a), self.ray_y, float(b), float(c))
+            return self.depth32 * inverse - np.float32(1.0)
+        inverse = a * self.ray_x.take(index) + b * self.ray_y.take(index) + c
+        return self.depth32.take(index) * inverse - np.float32(1.0)
+
+    def facing(self, normal: np.ndarray, cos_max: float) -> np.ndarray:
+        """Pixels whose normal is within the angle of ``normal`` (either way round)."""
+        x, y, z = self.normals
+        dot = cv2.addWeighted(x, float(normal[0]), y, float(normal[1]), 0.0)
+        dot = cv2.scaleAdd(z, float(normal[2]), dot)
+        return np.abs(dot) >= np.float32(cos_max)
+
+    def points(self, index: np.ndarray) -> np.ndarray:
+        """(N, 3) float64 points, metres, camera frame, of the pixels at flat ``index``."""
+        return self.columns(index).T
+
+    def columns(self, index: np.ndarray) -> np.ndarray:
+        """(3, N) float64 x, y, z, metres, camera frame, of the pixels at flat ``index``."""
+        if self.step == 1 and self.origin == (0, 0):
+            pixel = index
+        else:
+            rows, cols = np.divmod(index, self.shape[1])
+            start = self.origin[0] * self.intrinsics.width + self.origin[1]
+            pixel = rows * (self.step * self.intrinsics.width) + cols * self.step + start
+        z = self.image_depth.take(pixel)
+        ray_x, ray_y = self.image_rays
+        return np.stack([ray_x.take(pixel) * z, ray_y.take(pixel) * z, z])
+
+    def fit(self, mask: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """:func:`fit_plane` to the points under ``mask``."""
+        return _fit_columns(self.columns(np.flatnonzero(mask)))
+
+    def noise_scale(self, mask: np.ndarray, normal: np.ndarray, offset: float) -> float:
+        """The spread of the region's depth residuals in one-frame sigmas (robust RMS)."""
+        index = np.flatnonzero(mask)
+        ratio = self.relative_error(normal, offset, index) / self.relative.take(index)
+        return float(1.4826 * np.median(np.abs(ratio)))
+
+
+@functools.lru_cache(maxsize=4)
+def _rays(intrinsics: Intrinsics) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
+    """Every pixel's ray x / z and y / z: as float64 (H, W) arrays, and as float32; cached."""
+    u, v = np.meshgrid(
+        np.arange(intrinsics.width, dtype=float), np.arange(intrinsics.height, dtype=float)
+    )
+    rays = intrinsics.rays(u, v)
+    exact = (np.ascontiguousarray(rays[..., 0]), np.ascontiguousarray(rays[..., 1]))
+    ray_x = rays[..., 0].astype(np.float32)
+    ray_y = rays[..., 1].astype(np.float32)
+    for array in (*exact, ray_x, ray_y):
+        array.setflags(write=False)
+    return exact, ray_x, ray_y
+
+
+def _normals(
+    depth: np.ndarray,
+    valid: np.ndarray,
+    ray_x: np.ndarray,
+    ray_y: np.ndarray,
+    intrinsics: Intrinsics,
+    radius: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit normals from the gradient of inverse depth, box-averaged over the window.
+
+    On a plane ``n . p + d = 0`` the inverse depth ``q = -(n . ray) / d`` is linear in the
+    pixel, so ``n`` is parallel to ``(fx q_u, fy q_v, q - fx q_u x - fy q_v y)`` (x, y the
+    ray's): one box filter and two differences, where a point map needs three of each.
+
+    depth : (h, w) float32 metres, NaN = no data; valid : where it has depth. Returns the
+    normals' x, y, z, each (h, w) float32, facing the camera, NaN where a difference has no
+    data on one side.
+    """
+    size = (2 * radius + 1, 2 * radius + 1)
+    # A 3 x 3 median first: it keeps a plane (the median of a linear function over a
+    # symmetric window is its centre value) and edges, and drops isolated flying pixels,
+    # which would otherwise spoil every normal whose window holds one.
+    median = cv2.medianBlur(np.where(valid, depth, np.float32(0.0)), 3)
+    valid = valid & (median > 0)
+    inverse = np.zeros_like(depth)
+    np.divide(np.float32(1.0), median, out=inverse, where=valid)
+    count = cv2.boxFilter(
+        valid.astype(np.float32), -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT
+    )
+    summed = cv2.boxFilter(inverse, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    mean = np.full_like(depth, np.nan)
+    np.divide(summed, count, out=mean, where=count > 0.5)
+    height, width = depth.shape
+    h = radius
+    normals = tuple(np.full((height, width), np.nan, np.float32) for _ in range(3))
+    if height <= 2 * h or width <= 2 * h:
+        return normals
+    inner = (slice(h, height - h), slice(h, width - h))
+    grad_u = (mean[h:-h, 2 * h :] - mean[h:-h, : -2 * h]) * np.float32(intrinsics.fx / (2 * h))
+    grad_v = (mean[2 * h :, h:-h] - mean[: -2 * h, h:-h]) * np.float32(intrinsics.fy / (2 * h))
+    along = mean[inner] - grad_u * ray_x[inner] - grad_v * ray_y[inner]
+    # q > 0, so (grad_u, grad_v, along) = -n / d points away from the camera: flip it.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.float32(-1.0) / np.sqrt(grad_u * grad_u + grad_v * grad_v + along * along)
+    for full, component in zip(normals, (grad_u, grad_v, along), strict=True):
+        full[inner] = component * scale
+    return normals
+
+
+def _snap_seed(z: np.ndarray, seed: tuple[int, int], snap: int) -> tuple[int, int]:
+    """The seed, or the nearest pixel with depth within ``snap`` pixels of it."""
+    height, width = z.shape
+    try:
+        u, v = (int(c) for c in seed)
+        exact = all(float(c) == int(c) for c in seed)
+    except (TypeError, ValueError):
+        raise SeedError(f"seed {seed!r} is not a pixel; expected (u, v) whole numbers.") from None
+    if not exact:
+        raise SeedError(f"seed {tuple(seed)} is not a pixel; expected (u, v) whole numbers.")
+    if not (0 <= u < width and 0 <= v < height):
+        raise SeedError(
+            f"seed ({u}, {v}) is outside the {width}x{height} depth image; "
+            f"expected 0 <= u < {width} and 0 <= v < {height}."
+        )
+    if np.isfinite(z[v, u]):
+        return u, v
+    v0, v1 = max(v - snap, 0), min(v + snap + 1, height)
+    u0, u1 = max(u - snap, 0), min(u + snap + 1, width)
+    rows, cols = np.nonzero(np.isfinite(z[v0:v1, u0:u1]))
+    distance = (rows + v0 - v) ** 2 + (cols + u0 - u) ** 2
+    near = distance <= snap * snap
+    if not near.any():
+        raise SeedError(
+            f"seed ({u}, {v}) has no depth within {snap} pixels; pick a pixel on the surface."
+        )
+    best = np.flatnonzero(near)[np.argmin(distance[near])]
+    return int(cols[best] + u0), int(rows[best] + v0)
+
+
+def _fit_seed_window(
+    scene: _Scene, seed: tuple[int, int], k: float
+) -> tuple[np.ndarray, float, float]:
+    """The plane around the seed and the noise it shows: (normal, d, noise scale).
+
+    A 5 x 5 core gives the first plane; windows of 11, 21 and 41 pixels refine it with the
+    pixels near it (within ``k`` times the window's robust spread), as long as those are at
+    least half the window, so a window that reaches over an edge does not tilt the plane and
+    a noisy one (a far wall in one frame) still gives its orientation. The noise is measured
+    in the 11 x 11 window.
+    """
+    u, v = seed
+    core = _window_pixels(scene, seed, 2)
+    if len(core) < 6:
+        raise RegionError(
+            f"seed ({u}, {v}): too few pixels with depth around it to fit a plane "
+            f"({len(core)} of 25); pick a pixel inside a surface."
+        )
+    normal, offset, _ = fit_plane(scene.points(core))
+    spread = math.inf
+    for half in (5, 5, 10, 20):
+        area = _window_pixels(scene, seed, half)
+        ratio = np.abs(scene.relative_error(normal, offset, area) / scene.relative.take(area))
+        # Pixels near the plane by the window's own robust spread. A window whose spread
+        # jumps, or whose near pixels are less than half of it, reaches onto other surfaces
+        # (round a thin board) and is not used; correlated noise grows it only slowly.
+        wider = max(1.4826 * float(np.median(ratio)), _NOISE_RANGE[0])
+        inside = area[ratio <= k * wider]
+        if wider > 2.5 * spread or len(inside) < max(6, len(area) // 2):
+            break
+        spread = min(spread, wider) if half == 5 else wider
+        normal, offset, _ = fit_plane(scene.points(inside))
+    area = _window_pixels(scene, seed, 5)
+    ratio = scene.relative_error(normal, offset, area) / scene.relative.take(area)
+    ratio = ratio[np.abs(ratio) <= k].astype(np.float64)
+    measured = float(np.sqrt(np.sum(ratio**2) / max(len(ratio) - 3, 1)))
+    return normal, offset, measured
+
+
+def _window_pixels(scene: _Scene, seed: tuple[int, int], half: int) -> np.ndarray:
+    """Flat indices of the pixels with depth in the (2 half + 1)^2 window about the seed."""
+    u, v = seed
+    height, width = scene.shape
+    rows = np.arange(max(v - half, 0), min(v + half + 1, height))
+    cols = np.arange(max(u - half, 0), min(u + half + 1, width))
+    index = (rows[:, None] * width + cols[None, :]).reshape(-1)
+    return index[scene.valid.take(index)]
+
+
+def _seed_component(
+    candidates: np.ndarray, bridgeable: np.ndarray, seed: tuple[int, int], gap: int
+) -> np.ndarray:
+    """The candidates connected to the seed, with holes up to ``2 gap`` pixels bridged.
+
+    candidates, bridgeable : (h, w) bool; ``bridgeable`` marks the holes (no depth, no
+    normal) that may join two pieces. Returns (h, w) bool, a subset of ``candidates``.
+    """
+    layer = candidates.view(np.uint8)
+    if gap > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap + 1, 2 * gap + 1))
+        layer = layer | (cv2.dilate(layer, kernel) & bridgeable.view(np.uint8))
+    _, labels = cv2.connectedComponents(layer, connectivity=8)
+    label = _label_near(labels, seed, gap + 2)
+    if label == 0:
+        return np.zeros_like(candidates)
+    return (labels == label) & candidates
+
+
+def _bounding_box(
+    coarse: np.ndarray, factor: int, seed: tuple[int, int], margin: int
+) -> tuple[slice, slice]:
+    """Image rows and columns of the box around a coarse mask and the seed, plus ``margin``."""
+    rows = np.flatnonzero(coarse.any(axis=1)) * factor
+    cols = np.flatnonzero(coarse.any(axis=0)) * factor
+    u, v = seed
+    top, bottom = min(rows.min(initial=v), v), max(rows.max(initial=v), v)
+    left, right = min(cols.min(initial=u), u), max(cols.max(initial=u), u)
+    height, width = coarse.shape[0] * factor, coarse.shape[1] * factor
+    return (
+        slice(max(top - margin, 0), min(bottom + margin + 1, height)),
+        slice(max(left - margin, 0), min(right + margin + 1, width)),
+    )
+
+
+def _label_near(labels: np.ndarray, seed: tuple[int, int], reach: int) -> int:
+    """The label at the seed, else the one nearest to it within ``reach`` pixels (0 = none)."""
+    u, v = seed
+    if labels[v, u]:
+        return int(labels[v, u])
+    height, width = labels.shape
+    v0, u0 = max(v - reach, 0), max(u - reach, 0)
+    near = labels[v0 : v + reach + 1, u0 : u + reach + 1]
+    rows, cols = np.nonzero(near)
+    if len(rows) == 0:
+        return 0
+    best = np.argmin((rows + v0 - v) ** 2 + (cols + u0 - u) ** 2)
+    return int(near[rows[best], cols[best]])
+
+
+def _complete_edges(
+    mask: np.ndarray, on_plane: np.ndarray, scene: _Scene, seed: tuple[int, int], gap: int
+) -> np.ndarray:
+    """Give back the pixels next to the region that lie on its plane.
+
+    Within a normal window of an edge the normals are smeared, so the angle test drops a
+    rim of pixels that are on the plane; the depth test alone decides there.
+    """
+    # A square window: the rim is as wide at the region's corners as along its sides.
+    kernel = np.ones((2 * scene.reach + 1, 2 * scene.reach + 1), np.uint8)
+    near = cv2.dilate(mask.view(np.uint8), kernel).view(bool)
+    return _seed_component(mask | (near & on_plane), scene.bridgeable, seed, gap)
+
+
+def _touches_border(mask: np.ndarray, margin: int) -> bool:
+    m = max(margin, 0) + 1
+    return bool(mask[:m].any() or mask[-m:].any() or mask[:, :m].any() or mask[:, -m:].any())
+
+
+# The noise scale, in one-frame sigmas, is kept within this range: below it the depth unit
+# (1 mm) dominates; above it the image is not the camera's depth.
+_NOISE_RANGE = (0.2, 3.0)
+
+
+def _clamp_noise(scale: float) -> float:
+    return min(max(scale, _NOISE_RANGE[0]), _NOISE_RANGE[1])
+
+
+def _check_options(
+    k: float,
+    max_angle_deg: float,
+    noise: float | None,
+    gap: int,
+    snap: int,
+    normal_radius: int,
+    max_iterations: int,
+) -> None:
+    if not k > 0:
+        raise RegionError(f"k is {k}; expected a positive number of sigmas.")
+    if not 0 < max_angle_deg < 90:
+        raise RegionError(f"max_angle_deg is {max_angle_deg}; expected an angle in (0, 90).")
+    if noise is not None and not (np.isfinite(noise) and noise > 0):
+        raise RegionError(f"noise is {noise}; expected a positive multiple of the sensor sigma.")
+    for name, value, least in (
+        ("gap", gap, 0),
+        ("snap", snap, 0),
+        ("normal_radius", normal_radius, 1),
+        ("max_iterations", max_iterations, 1),
+    ):
+        if not (isinstance(value, int | np.integer) and value >= least):
+            raise RegionError(f"{name} is {value!r}; expected a whole number >= {least}.")

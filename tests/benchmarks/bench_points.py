@@ -1,0 +1,249 @@
+"""Speed of ``fv points``: the real DDS-CAD frame, a generated 20,000-member model, and the
+traces beside IfcOpenShell's geometry iterator on the same elements.
+
+Run: ``python tests/benchmarks/bench_points.py [--members 20000] [--repeats 3]
+[--out tests/benchmarks/results]``. Prints a table and writes ``points.json``.
+
+Figures are the best of ``--repeats`` wall-clock runs on this machine (other processes share
+its cores, so the best run is the least disturbed one):
+
+- ``539``: open the DDS-CAD file (``../shared/data/ifc/IOSfiles_539--rotated-studs--augmented.ifc``)
+  and get the points of all its elements (425 members and beams, 56 of them clipped and so
+  served by IfcOpenShell's geometry). Target: under 2 s.
+- ``generated``: the same for a generated model of ``--members`` extruded members (written
+  entity by entity into a temporary folder; the writing is not timed). Target: under 30 s.
+- ``traces vs geom``: ``trace_model`` and ``ifcopenshell.geom.iterator`` (world coordinates,
+  vertices into numpy) on the same traceable elements; the ratio is geom time / trace time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import ifcopenshell
+import ifcopenshell.geom
+import numpy as np
+
+from fv_bim.dread import geom_settings, trace_model
+from fv_bim.model import open_model
+from fv_vision._io import write_json
+
+REPO = Path(__file__).resolve().parents[2]
+SHARED_IFC = REPO.parent / "shared" / "data" / "ifc"
+DDS_CAD = SHARED_IFC / "IOSfiles_539--rotated-studs--augmented.ifc"
+LIMITS = {"539": 2.0, "generated": 30.0}
+
+
+def best_of(repeats: int, run) -> tuple[float, object]:
+    best, result = float("inf"), None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = run()
+        best = min(best, time.perf_counter() - started)
+    return best, result
+
+
+def open_and_trace(path: Path):
+    model = open_model(path)
+    return trace_model(model)
+
+
+def geom_iterate(model, elements, threads: int) -> int:
+    iterator = ifcopenshell.geom.iterator(geom_settings(), model.file, threads, include=elements)
+    count = 0
+    if iterator.initialize():
+        while True:
+            shape = iterator.get()
+            np.asarray(shape.geometry.verts, dtype=float).reshape(-1, 3)
+            count += 1
+            if not iterator.next():
+                break
+    return count
+
+
+def write_generated_model(path: Path, members: int) -> None:
+    """A millimetre IFC4 model of ``members`` extruded 38x89 / 38x140 boards in 20-member walls.
+
+    Studs stand (extruded along z), plates lie (extruded along x); every member has its own
+    placement relative to its wall, its own extrusion, and one of two shared profiles.
+    """
+    f = ifcopenshell.file(schema="IFC4")
+    unit = f.createIfcSIUnit(None, "LENGTHUNIT", "MILLI", "METRE")
+    origin = f.createIfcCartesianPoint((0.0, 0.0, 0.0))
+    world = f.createIfcAxis2Placement3D(origin, None, None)
+    context = f.createIfcGeometricRepresentationContext(None, "Model", 3, 1e-5, world, None)
+    body = f.createIfcGeometricRepresentationSubContext(
+        "Body", "Model", None, None, None, None, context, None, "MODEL_VIEW", None
+    )
+    project = f.createIfcProject(
+        ifcopenshell.guid.new(),
+        Name="generated",
+        UnitsInContext=f.createIfcUnitAssignment([unit]),
+        RepresentationContexts=[context],
+    )
+    site_placement = f.createIfcLocalPlacement(None, world)
+    site = f.createIfcSite(ifcopenshell.guid.new(), Name="site", ObjectPlacement=site_placement)
+    f.createIfcRelAggregates(ifcopenshell.guid.new(), RelatingObject=project, RelatedObjects=[site])
+    profiles = [
+        f.createIfcRectangleProfileDef("AREA", None, None, 38.0, 89.0),
+        f.createIfcRectangleProfileDef("AREA", None, None, 38.0, 140.0),
+    ]
+    up = f.createIfcDirection((0.0, 0.0, 1.0))
+    along_x = f.createIfcDirection((1.0, 0.0, 0.0))
+    lying = f.createIfcAxis2Placement3D(origin, along_x, f.createIfcDirection((0.0, 1.0, 0.0)))
+    standing = f.createIfcAxis2Placement3D(origin, None, None)
+    elements = []
+    wall_placement = None
+    for i in range(members):
+        wall, slot = divmod(i, 20)
+        if slot == 0:
+            where = f.createIfcCartesianPoint((0.0, 3000.0 * wall, 0.0))
+            wall_placement = f.createIfcLocalPlacement(
+                site_placement, f.createIfcAxis2Placement3D(where, None, None)
+            )
+        plate = slot < 2
+        xyz = (0.0, 0.0, 2362.0 * slot) if plate else (400.0 * (slot - 2), 0.0, 38.0)
+        placement = f.createIfcLocalPlacement(
+            wall_placement, f.createIfcAxis2Placement3D(f.createIfcCartesianPoint(xyz), None, None)
+        )
+        solid = f.createIfcExtrudedAreaSolid(
+            profiles[i % 2], lying if plate else standing, up, 7200.0 if plate else 2324.0 + (i % 7)
+        )
+        shape = f.createIfcProductDefinitionShape(
+            None, None, [f.createIfcShapeRepresentation(body, "Body", "SweptSolid", [solid])]
+        )
+        elements.append(
+            f.createIfcMember(
+                ifcopenshell.guid.new(),
+                Name="plate" if plate else "stud",
+                ObjectPlacement=placement,
+                Representation=shape,
+                PredefinedType="PLATE" if plate else "STUD",
+            )
+        )
+    f.createIfcRelContainedInSpatialStructure(
+        ifcopenshell.guid.new(), RelatedElements=elements, RelatingStructure=site
+    )
+    f.write(str(path))
+
+
+def compare(label: str, model, elements, repeats: int) -> dict:
+    trace_s, (traced, _) = best_of(repeats, lambda: trace_model(model, elements=elements))
+    geom_1, _ = best_of(repeats, lambda: geom_iterate(model, elements, 1))
+    threads = os.cpu_count() or 1
+    geom_n, _ = best_of(repeats, lambda: geom_iterate(model, elements, threads))
+    return {
+        "case": label,
+        "elements": len(elements),
+        "sources": sorted({e.source for e in traced}),
+        "trace_s": trace_s,
+        "geom_1_thread_s": geom_1,
+        f"geom_{threads}_threads_s": geom_n,
+        "ratio_1_thread": geom_1 / trace_s,
+        "ratio_all_threads": geom_n / trace_s,
+    }
+
+
+def traceable(model) -> list:
+    traced, _ = trace_model(model)
+    return [model.by_guid(e.global_id) for e in traced if e.source != "geom"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--members", type=int, default=20000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=REPO / "tests" / "benchmarks" / "results")
+    args = parser.parse_args(argv)
+    if not DDS_CAD.exists():
+        print(f"{DDS_CAD} is not present (../shared/data beside the repository).", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    results: dict = {
+        "machine": {
+            "python": platform.python_version(),
+            "ifcopenshell": ifcopenshell.version,
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+        },
+        "repeats": args.repeats,
+    }
+
+    dds_s, (traced, skipped) = best_of(args.repeats, lambda: open_and_trace(DDS_CAD))
+    results["539"] = {
+        "file": DDS_CAD.name,
+        "elements": len(traced),
+        "skipped": len(skipped),
+        "seconds": dds_s,
+        "limit_s": LIMITS["539"],
+    }
+
+    with tempfile.TemporaryDirectory(prefix="fv-bench-") as folder:
+        path = Path(folder) / "generated.ifc"
+        started = time.perf_counter()
+        write_generated_model(path, args.members)
+        written_s = time.perf_counter() - started
+        gen_s, (traced, skipped) = best_of(args.repeats, lambda: open_and_trace(path))
+        points = sum(len(e.points) for e in traced)
+        results["generated"] = {
+            "members": args.members,
+            "elements": len(traced),
+            "points": points,
+            "write_s": written_s,
+            "seconds": gen_s,
+            "limit_s": LIMITS["generated"],
+        }
+        model = open_model(path)
+        subset = model.file.by_type("IfcMember")[:2000]
+        comparisons = [compare("generated, 2000 extruded members", model, subset, args.repeats)]
+
+    dds = open_model(DDS_CAD)
+    comparisons.append(
+        compare("539 DDS-CAD, unclipped extrusions", dds, traceable(dds), args.repeats)
+    )
+    for name, label in [
+        ("IOSfiles_487.ifc", "487 ArchiCAD, Brep windows and doors"),
+        ("IOSfiles_TestModel_IFC4Add2.ifc", "Revit TestModel, mapped/extrusion/tessellation"),
+    ]:
+        model = open_model(SHARED_IFC / name)
+        comparisons.append(compare(label, model, traceable(model), args.repeats))
+    results["traces_vs_geom"] = comparisons
+
+    print(f"{'case':<48} {'elements':>8} {'seconds':>8} {'limit':>6}  verdict")
+    for key, label in (
+        ("539", "539 DDS-CAD frame, open + all elements"),
+        ("generated", f"generated {args.members} members, open + all"),
+    ):
+        row = results[key]
+        verdict = "ok" if row["seconds"] < row["limit_s"] else "TOO SLOW"
+        print(
+            f"{label:<48} {row['elements']:>8} {row['seconds']:>8.2f} "
+            f"{row['limit_s']:>6.0f}  {verdict}"
+        )
+    print()
+    print(
+        f"{'traces vs ifcopenshell.geom':<48} {'elements':>8} {'trace s':>8} {'geom 1t':>8} "
+        f"{'ratio':>6} {'geom Nt':>8} {'ratio':>6}"
+    )
+    for row in comparisons:
+        geom_n = next(
+            v for k, v in row.items() if k.startswith("geom_") and k.endswith("threads_s")
+        )
+        print(
+            f"{row['case']:<48} {row['elements']:>8} {row['trace_s']:>8.3f} "
+            f"{row['geom_1_thread_s']:>8.3f} "
+            f"{row['ratio_1_thread']:>6.1f} {geom_n:>8.3f} {row['ratio_all_threads']:>6.1f}"
+        )
+    write_json(args.out / "points.json", results)
+    print(f"\nwrote {args.out / 'points.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,289 @@
+"""Write-back of FV_AsBuiltDeviation: typed, in project units, edited not twinned, a new file."""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import shutil
+from pathlib import Path
+
+import ifcopenshell
+import ifcopenshell.util.element
+import ifcopenshell.validate
+import numpy as np
+import pytest
+from conftest import SAMPLE_MODELS, shared_data
+
+from fv_bim.dread import trace_element
+from fv_bim.errors import ElementError, FvError
+from fv_bim.faces import frame_members
+from fv_bim.model import open_model
+from fv_bim.results import PSET_LENGTHS, PSET_NAME, Deviation, ElementCheck
+from fv_bim.writeback import read_deviation, write_deviations
+from fv_vision.errors import OutputError
+
+DDS_CAD = "ifc/IOSfiles_539--rotated-studs--minimal-reproducible--augmented.ifc"
+WHEN = datetime.datetime(2026, 12, 13, 11, 30, 5, tzinfo=datetime.UTC)
+
+
+def copy_model(name: str, folder: Path) -> Path:
+    """A sample model copied into the test's folder, so tests never write beside the original."""
+    source = SAMPLE_MODELS / name if not Path(name).is_absolute() else Path(name)
+    target = folder / source.name
+    shutil.copyfile(source, target)
+    return target
+
+
+def frame_of(model):
+    """The model's frame: its assembly, or the stud wall's IfcWallElementedCase."""
+    for ifc_class in ("IfcElementAssembly", "IfcWallElementedCase"):
+        found = model.file.by_type(ifc_class)
+        if found:
+            return found[0]
+    raise AssertionError(f"{model.path.name} has no frame")
+
+
+def element_check(model, element, offset, *, tolerance=0.02, members=()) -> ElementCheck:
+    """A check of ``element`` whose measured vertices are its planned ones moved by ``offset``."""
+    if element.is_a("IfcMember"):
+        planned = trace_element(model, element).points
+    else:
+        planned = np.vstack([m.planned for m in members])
+    measured = planned + np.asarray(offset, np.float64)
+    distances = np.linalg.norm(measured - planned, axis=1)
+    deviation = Deviation(
+        hausdorff=float(distances.max()),
+        mean=float(distances.mean()),
+        rms=float(np.sqrt(np.mean(distances**2))),
+        offset=(measured - planned).mean(axis=0),
+        tolerance=tolerance,
+        registration_rms=0.0015,
+        matched_vertices=len(planned),
+        capture_source="square_1m.npz",
+        method="FrameVision plane-growing",
+        checked_at=WHEN,
+    )
+    return ElementCheck(
+        element.GlobalId,
+        element.is_a(),
+        element.Name,
+        deviation,
+        planned=planned,
+        measured=measured,
+        members=tuple(members),
+    )
+
+
+def frame_check(model, offset, *, member_offset=None, tolerance=0.02) -> ElementCheck:
+    """The frame's check with every member measured; one member moved further if asked."""
+    frame = frame_of(model)
+    members = [m for m in frame_members(model, frame) if m.is_a("IfcMember")]
+    checks = []
+    for index, member in enumerate(members):
+        moved = offset if index or member_offset is None else member_offset
+        checks.append(element_check(model, member, moved, tolerance=tolerance))
+    return element_check(model, frame, offset, tolerance=tolerance, members=checks)
+
+
+def pset_of(path: Path, global_id: str) -> dict:
+    """The property set's IFC values (typed entities) read from a file on disk."""
+    f = ifcopenshell.open(str(path))
+    pset = f.by_id(ifcopenshell.util.element.get_pset(f.by_guid(global_id), PSET_NAME)["id"])
+    return {prop.Name: prop.NominalValue for prop in pset.HasProperties}, f
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def validation_errors(path: Path, *, express_rules: bool = False) -> list:
+    logger = ifcopenshell.validate.json_logger()
+    ifcopenshell.validate.validate(str(path), logger, express_rules=express_rules)
+    return logger.statements
+
+
+def test_metre_model_gets_typed_pset_in_metres(tmp_path):
+    source = copy_model("square_extrusion.ifc", tmp_path)
+    before = digest(source)
+    model = open_model(source)
+    check = frame_check(model, (0.012, 0.0, 0.0), member_offset=(0.03, 0.0, 0.0))
+
+    out = write_deviations(model, [check], tmp_path / "checked.ifc")
+
+    assert digest(source) == before
+    values, f = pset_of(out, check.global_id)
+    assert values["HausdorffDistance"].is_a("IfcLengthMeasure")
+    assert values["HausdorffDistance"].wrappedValue == pytest.approx(0.012, rel=1e-9)
+    assert values["OffsetX"].wrappedValue == pytest.approx(0.012, rel=1e-9)
+    assert values["Tolerance"].wrappedValue == pytest.approx(0.02)
+    assert values["RegistrationRMS"].wrappedValue == pytest.approx(0.0015)
+    assert all(values[name].is_a("IfcLengthMeasure") for name in PSET_LENGTHS)
+    assert values["WithinTolerance"].is_a("IfcBoolean") and values["WithinTolerance"].wrappedValue
+    assert values["MatchedVertices"].is_a("IfcInteger")
+    assert values["MatchedVertices"].wrappedValue == len(check.planned)
+    assert values["CaptureSource"].is_a("IfcLabel")
+    assert values["Method"].wrappedValue == "FrameVision plane-growing"
+    assert values["CheckedAt"].is_a("IfcDateTime")
+    assert values["CheckedAt"].wrappedValue == "2026-12-13T11:30:05+00:00"
+    moved = check.members[0]
+    member_values, _ = pset_of(out, moved.global_id)
+    assert member_values["HausdorffDistance"].wrappedValue == pytest.approx(0.03, rel=1e-9)
+    assert member_values["WithinTolerance"].wrappedValue is False
+
+
+def test_millimetre_model_reads_12_for_12_mm(tmp_path):
+    model = open_model(copy_model("stud_wall_mm.ifc", tmp_path))
+    check = frame_check(model, (0.0, 0.012, 0.0))
+
+    out = write_deviations(model, [check], tmp_path / "checked.ifc")
+
+    values, _ = pset_of(out, check.global_id)
+    assert values["HausdorffDistance"].wrappedValue == 12.0
+    assert values["OffsetY"].wrappedValue == 12.0
+    assert values["Tolerance"].wrappedValue == 20.0
+    assert values["RegistrationRMS"].wrappedValue == 1.5
+    back = read_deviation(open_model(out), check.global_id)
+    assert back["HausdorffDistance"] == 0.012 and back["Tolerance"] == 0.02
+    expected = check.deviation.to_json() | {"CheckedAt": "2026-12-13T11:30:05+00:00"}
+    assert back.keys() == expected.keys()
+    assert back == {name: pytest.approx(value) for name, value in expected.items()}
+
+
+def test_second_check_on_the_output_edits_the_same_pset(tmp_path):
+    model = open_model(copy_model("square_extrusion.ifc", tmp_path))
+    first = write_deviations(model, [frame_check(model, (0.005, 0.0, 0.0))], tmp_path / "first.ifc")
+    first_bytes = digest(first)
+
+    again = open_model(first)
+    second_check = frame_check(again, (0.0, 0.0, 0.031))
+    second = write_deviations(again, [second_check], tmp_path / "second.ifc", inputs=(first,))
+
+    assert digest(first) == first_bytes
+    f = ifcopenshell.open(str(second))
+    checked = 1 + len(second_check.members)
+    named = [p for p in f.by_type("IfcPropertySet") if p.Name == PSET_NAME]
+    assert len(named) == checked
+    assert len([p for p in f.by_type("IfcPropertySingleValue") if p.Name == "OffsetZ"]) == checked
+    frame = f.by_guid(second_check.global_id)
+    on_frame = [
+        r.RelatingPropertyDefinition
+        for r in frame.IsDefinedBy
+        if r.is_a("IfcRelDefinesByProperties") and r.RelatingPropertyDefinition.Name == PSET_NAME
+    ]
+    assert len(on_frame) == 1
+    values = read_deviation(open_model(second), second_check.global_id)
+    assert values["OffsetZ"] == pytest.approx(0.031) and values["OffsetX"] == pytest.approx(0.0)
+    assert values["WithinTolerance"] is False
+
+
+def test_output_in_missing_folder_writes_nothing_and_leaves_the_model(tmp_path):
+    model = open_model(copy_model("square_extrusion.ifc", tmp_path))
+    check = frame_check(model, (0.01, 0.0, 0.0))
+    listing = sorted(tmp_path.iterdir())
+
+    with pytest.raises(OutputError, match="does not exist"):
+        write_deviations(model, [check], tmp_path / "missing" / "checked.ifc")
+
+    assert sorted(tmp_path.iterdir()) == listing
+    assert read_deviation(model, check.global_id) is None
+
+
+@pytest.mark.parametrize("target", ["model", "input", "suffix"])
+def test_refuses_to_overwrite_inputs_and_non_ifc_paths(tmp_path, target):
+    source = copy_model("square_extrusion.ifc", tmp_path)
+    stakes = copy_model("square_extrusion_stakes.csv", tmp_path)
+    model = open_model(source)
+    check = frame_check(model, (0.01, 0.0, 0.0))
+    out = {"model": source, "input": stakes, "suffix": tmp_path / "checked.ifczip"}[target]
+    before = {p.name: digest(p) for p in tmp_path.iterdir()}
+
+    with pytest.raises(OutputError):
+        write_deviations(model, [check], out, inputs=(stakes,))
+
+    assert {p.name: digest(p) for p in tmp_path.iterdir()} == before
+    assert read_deviation(model, check.global_id) is None
+
+
+def test_unknown_or_repeated_elements_are_refused_before_any_edit(tmp_path):
+    model = open_model(copy_model("square_extrusion.ifc", tmp_path))
+    check = frame_check(model, (0.01, 0.0, 0.0))
+    stranger = ElementCheck(
+        "0000000000000000000000",
+        "IfcMember",
+        None,
+        check.deviation,
+        planned=check.planned,
+        measured=check.measured,
+    )
+
+    with pytest.raises(ElementError, match="0000000000000000000000"):
+        write_deviations(model, [check, stranger], tmp_path / "a.ifc")
+    with pytest.raises(FvError, match="checked twice"):
+        write_deviations(model, [check, check.members[0]], tmp_path / "b.ifc")
+    with pytest.raises(FvError, match="no element checks"):
+        write_deviations(model, [], tmp_path / "c.ifc")
+
+    assert read_deviation(model, check.global_id) is None
+    assert not any(tmp_path.glob("?.ifc"))
+
+
+def test_output_passes_validation_including_express_rules(tmp_path):
+    model = open_model(copy_model("stud_wall_mm.ifc", tmp_path))
+    out = write_deviations(model, [frame_check(model, (0.004, 0.0, -0.002))], tmp_path / "c.ifc")
+
+    assert validation_errors(out, express_rules=True) == []
+
+
+def test_ifc2x3_sample_uses_a_label_for_the_time_and_validates(tmp_path):
+    model = open_model(copy_model("square_extrusion_ifc2x3.ifc", tmp_path))
+    check = frame_check(model, (0.0, 0.0, 0.025))
+
+    out = write_deviations(model, [check], tmp_path / "checked.ifc")
+
+    values, f = pset_of(out, check.global_id)
+    assert f.schema == "IFC2X3"
+    assert values["CheckedAt"].is_a("IfcLabel")
+    assert values["CheckedAt"].wrappedValue == "2026-12-13T11:30:05+00:00"
+    assert values["HausdorffDistance"].is_a("IfcLengthMeasure")
+    assert values["WithinTolerance"].wrappedValue is False
+    assert validation_errors(out) == []
+
+
+def test_dds_cad_frame_in_millimetres(tmp_path):
+    source = copy_model(str(shared_data(DDS_CAD)), tmp_path)
+    model = open_model(source)
+    check = frame_check(model, (0.008, -0.004, 0.0))
+
+    out = write_deviations(model, [check], tmp_path / "checked.ifc")
+
+    assert len(check.members) == 12
+    reopened = open_model(out)
+    for checked in (check, *check.members):
+        values = read_deviation(reopened, checked.global_id)
+        assert values["OffsetX"] == pytest.approx(0.008) and values["OffsetY"] == pytest.approx(
+            -0.004
+        )
+    values, _ = pset_of(out, check.global_id)
+    assert values["OffsetX"].wrappedValue == pytest.approx(8.0)
+    # The export itself breaks schema rules (unset mandatory attributes); add none.
+    known = {(e["message"], str(e["instance"])) for e in validation_errors(source)}
+    assert known
+    assert [
+        e for e in validation_errors(out) if (e["message"], str(e["instance"])) not in known
+    ] == []
+
+
+def test_read_deviation_of_an_unchecked_element_is_none(tmp_path):
+    model = open_model(SAMPLE_MODELS / "square_extrusion.ifc")
+    assert read_deviation(model, frame_of(model).GlobalId) is None
+    with pytest.raises(ElementError):
+        read_deviation(model, "0000000000000000000000")
+
+
+def test_validation_logger_would_catch_a_broken_file(tmp_path):
+    """The validation helper is not vacuous: a property set with no properties is invalid."""
+    source = copy_model("square_extrusion.ifc", tmp_path)
+    f = ifcopenshell.open(str(source))
+    f.createIfcPropertySet(ifcopenshell.guid.new(), None, PSET_NAME, None, [])
+    f.write(str(tmp_path / "broken.ifc"))
+    assert validation_errors(tmp_path / "broken.ifc") != []
