@@ -1,0 +1,28 @@
+"""FrameVision for Blender: check timber framing as built against the IFC plan.
+
+A thin interface over ``fv_bim`` and ``fv_vision`` (no algorithm here): ``core`` is the check
+session without Blender, ``tool`` the Blender objects, ``props`` the Scene settings,
+``operators`` and ``ui`` the panel (3D viewport sidebar, tab "FrameVision"); ``batch.py`` is
+the headless ``blender -b`` check. Works with Bonsai (its open project is what is checked and
+annotated) and without it (the add-on opens the IFC and builds the objects itself).
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from . import operators, props, tool, ui
+
+classes = (*props.classes, *operators.classes, *ui.classes)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+
+
+def register() -> None:
+    _register_classes()
+    props.register()
+
+
+def unregister() -> None:
+    props.unregister()
+    _unregister_classes()
+    tool.forget_sessions()

@@ -10,15 +10,12 @@ whose face was measured. The capture is filtered once for all elements.
 Example: the bundled square frame, registered with its stakes, checked from its GlobalId.
 
     >>> from fv_samples import sample_path
-    >>> from fv_bim.model import open_model
-    >>> from fv_bim.register import read_transform
-    >>> from fv_vision.capture import load_capture
-    >>> model = open_model(sample_path("square_extrusion.ifc"))
-    >>> capture = load_capture(sample_path("captures/square_extrusion_ok.npz"))
-    >>> registration = read_transform(sample_path("captures/square_extrusion_ok.transform.json"))
-    >>> run = check_capture(model, capture, registration, elements=["2wm$rOUkDVYxf97ugwTJKF"])
-    >>> [c.ifc_class for c in run.all_checks][:2], run.passed
-    (['IfcElementAssembly', 'IfcMember'], True)
+    >>> model, run = check_files(sample_path("square_extrusion.ifc"),
+    ...                          sample_path("captures/square_ok.npz"),
+    ...                          obs_path=sample_path("captures/square_ok.obs.csv"),
+    ...                          elements=["2wm$rOUkDVYxf97ugwTJKF"])
+    >>> [c.ifc_class for c in run.all_checks][:2], run.passed, run.registration.rms < 0.005
+    (['IfcElementAssembly', 'IfcMember'], True, True)
 """
 
 from __future__ import annotations
@@ -37,11 +34,25 @@ from fv_vision.filters import filter_capture
 from .deviation import measure_deviation
 from .errors import ElementError, FvError
 from .faces import FacePolygon
-from .match import face_match, guided_seed, member_vertices, pair_vertices, seen_face
+from .match import (
+    MemberVertices,
+    face_match,
+    guided_seed,
+    member_vertices,
+    pair_vertices,
+    seen_face,
+)
 from .model import Model
 from .results import CheckRun, ElementCheck, Registration
 
-__all__ = ["check_capture", "check_tolerance", "DEFAULT_TOLERANCE", "FRAME_CLASSES"]
+__all__ = [
+    "check_capture",
+    "check_files",
+    "write_outputs",
+    "check_tolerance",
+    "DEFAULT_TOLERANCE",
+    "FRAME_CLASSES",
+]
 
 DEFAULT_TOLERANCE = 0.02
 #: The element classes a seed's outline is matched against when no element is named.
@@ -50,7 +61,12 @@ FRAME_CLASSES = ("IfcElementAssembly", "IfcWallElementedCase")
 
 def check_tolerance(value: float, *, name: str = "tolerance") -> float:
     """``value`` as a tolerance in metres, or :class:`FvError` if it is not a positive length."""
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or value <= 0
+    ):
         raise FvError(f"{name} is {value!r}; expected a positive length in metres such as 0.02.")
     return float(value)
 
@@ -74,7 +90,7 @@ def check_capture(
     tolerance = check_tolerance(tolerance)
     if not elements and not seeds:
         raise FvError("nothing to check: give at least one element GlobalId or seed pixel.")
-    checked_at = checked_at or datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0)
+    checked_at = checked_at or datetime.datetime.now(datetime.UTC).replace(microsecond=0)
     if depth is None:
         depth = filter_capture(capture)
     context = _Context(model, capture, registration, depth, tolerance, checked_at)
@@ -89,6 +105,68 @@ def check_capture(
         tolerance=tolerance,
         checked_at=checked_at,
     )
+
+
+def check_files(
+    model_path,
+    capture_path,
+    *,
+    obs_path,
+    stakes_path=None,
+    stakes_crs: str = "project",
+    elements: Sequence[str] = (),
+    seeds: Sequence[tuple[int, int]] = (),
+    tolerance: float = DEFAULT_TOLERANCE,
+    similarity: bool = False,
+) -> tuple[Model, CheckRun]:
+    """The whole check from files: open, filter, register with the stakes, check.
+
+    Stakes come from ``stakes_path`` (a stakes CSV, ``stakes_crs`` "project" or "map") or,
+    without it, from the model's ``IfcAnnotation`` stakes. Nothing is written; returns the
+    model (to write the deviations into) and the run.
+    """
+    from fv_vision.camera import sensor_for_device
+    from fv_vision.capture import load_capture
+
+    from .model import open_model
+    from .register import register
+    from .stakes import observe, read_observations, read_stakes, stakes_from_model
+
+    tolerance = check_tolerance(tolerance)
+    model = open_model(model_path)
+    capture = load_capture(capture_path)
+    if stakes_path:
+        stakes = read_stakes(stakes_path, crs=stakes_crs, model=model)
+    else:
+        stakes = stakes_from_model(model)
+    depth = filter_capture(capture)
+    sensor = sensor_for_device(capture.device)
+    observed = observe(read_observations(obs_path), depth, capture.intrinsics, sensor=sensor)
+    registration = register(observed, stakes, similarity=similarity)
+    run = check_capture(
+        model,
+        capture,
+        registration,
+        elements=elements,
+        seeds=seeds,
+        tolerance=tolerance,
+        depth=depth,
+    )
+    return model, run
+
+
+def write_outputs(
+    model: Model, run: CheckRun, *, out, report=None, html=None, inputs: tuple = ()
+) -> None:
+    """Write the annotated IFC and, when asked, the JSON and HTML reports (each atomically)."""
+    from .report import write_report_html, write_report_json
+    from .writeback import write_deviations
+
+    write_deviations(model, run.elements, out, inputs=inputs)
+    if report:
+        write_report_json(run, report, inputs=inputs)
+    if html:
+        write_report_html(run, html, inputs=inputs)
 
 
 class _Context:
@@ -108,7 +186,9 @@ class _Context:
         seed = guided_seed(face, self.registration, self.capture.intrinsics, name=_label(element))
         extraction = extract_frame(self.capture, seed, depth=self.depth)
         loops = self._measured_loops(extraction)
-        match = face_match(face, self._measured_normal(extraction), self._measured_d(extraction), loops)
+        match = face_match(
+            face, self._measured_normal(extraction), self._measured_d(extraction), loops
+        )
         if not match.plausible:
             raise ElementError(
                 f"{_label(element)}: the surface at pixel {seed[0]},{seed[1]}, where its planned face "
@@ -152,28 +232,39 @@ class _Context:
         point = self.registration.to_project(-outline.d * outline.normal)
         return float(-self._measured_normal(extraction) @ point)
 
-    def _element_check(self, element, face: FacePolygon, extraction: Extraction, loops) -> ElementCheck:
+    def _element_check(
+        self, element, face: FacePolygon, extraction: Extraction, loops
+    ) -> ElementCheck:
         planned_loops = (face.outer, *face.holes)
         planned = np.vstack(planned_loops)
         measured = np.vstack(loops)
         pairs = pair_vertices(measured, planned)
         deviation = self._deviation(pairs.measured, pairs.planned, measured, planned)
         members = []
-        for member_id, indices in member_vertices(face, planned).items():
-            chosen = np.isin(pairs.planned_index, indices)
-            if not chosen.any():
+        displacement = pairs.measured - pairs.planned
+        for member_id, on_member in member_vertices(face, planned).items():
+            chosen = np.flatnonzero(np.isin(pairs.planned_index, on_member.indices))
+            if not chosen.size:
                 continue
+            rows = np.searchsorted(on_member.indices, pairs.planned_index[chosen])
+            share = MemberVertices(on_member.indices[rows], on_member.projections[rows])
+            member_planned = pairs.planned[chosen]
+            member_measured = member_planned + share.displacement(displacement[chosen])
             member = self.model.by_guid(member_id)
-            members.append(ElementCheck(
-                global_id=member_id,
-                ifc_class=member.is_a(),
-                name=getattr(member, "Name", None),
-                deviation=self._deviation(pairs.measured[chosen], pairs.planned[chosen]),
-                planned=pairs.planned[chosen],
-                measured=pairs.measured[chosen],
-                planned_loops=tuple(next(f.loops for f in face.group.faces if f.member == member_id)),
-                seed=extraction.outline.seed,
-            ))
+            members.append(
+                ElementCheck(
+                    global_id=member_id,
+                    ifc_class=member.is_a(),
+                    name=getattr(member, "Name", None),
+                    deviation=self._deviation(member_measured, member_planned),
+                    planned=member_planned,
+                    measured=member_measured,
+                    planned_loops=tuple(
+                        next(f.loops for f in face.group.faces if f.member == member_id)
+                    ),
+                    seed=extraction.outline.seed,
+                )
+            )
         outline = extraction.outline
         return ElementCheck(
             global_id=element.GlobalId,
@@ -192,9 +283,14 @@ class _Context:
 
     def _deviation(self, measured, planned, measured_all=None, planned_all=None):
         return measure_deviation(
-            measured, planned, tolerance=self.tolerance,
-            registration_rms=self.registration.rms, capture_source=_source_name(self.capture),
-            checked_at=self.checked_at, measured_all=measured_all, planned_all=planned_all,
+            measured,
+            planned,
+            tolerance=self.tolerance,
+            registration_rms=self.registration.rms,
+            capture_source=_source_name(self.capture),
+            checked_at=self.checked_at,
+            measured_all=measured_all,
+            planned_all=planned_all,
         )
 
     def _to_pixels(self, loop: np.ndarray) -> np.ndarray:

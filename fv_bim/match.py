@@ -24,6 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import shapely
+from shapely.ops import polylabel
 
 from fv_vision.camera import Intrinsics
 from fv_vision.metrics import match_vertices
@@ -41,6 +42,7 @@ __all__ = [
     "face_match",
     "pair_vertices",
     "member_vertices",
+    "MemberVertices",
 ]
 
 #: Largest angle between measured and planned face normals for the two to be one face.
@@ -97,11 +99,13 @@ def guided_seed(
     of its widest board) is taken through the registration into the image. An element behind
     the camera or outside the image raises :class:`ElementError` saying where it projects.
     """
-    label = shapely.polylabel(face.polygon, tolerance=1e-4)
+    label = polylabel(face.polygon, tolerance=1e-4)
     centre = registration.to_camera(face.from_plane(np.array([[label.x, label.y]])))[0]
     if centre[2] <= 0:
-        raise ElementError(f"{name} is not in view of the camera: its face is behind the camera "
-                           f"(z = {centre[2]:.2f} m in the camera frame).")
+        raise ElementError(
+            f"{name} is not in view of the camera: its face is behind the camera "
+            f"(z = {centre[2]:.2f} m in the camera frame)."
+        )
     u, v = intrinsics.project(centre)
     margin = 2
     if not (margin <= u < intrinsics.width - margin and margin <= v < intrinsics.height - margin):
@@ -112,7 +116,9 @@ def guided_seed(
     return int(round(u)), int(round(v))
 
 
-def face_match(face: FacePolygon, normal: np.ndarray, d: float, loops: Sequence[np.ndarray]) -> FaceMatch:
+def face_match(
+    face: FacePolygon, normal: np.ndarray, d: float, loops: Sequence[np.ndarray]
+) -> FaceMatch:
     """Compare a measured plane (``normal · p + d = 0``, project frame) and its loops to a face.
 
     loops : the measured outer loop first, then holes, each (K, 3) metres, project frame.
@@ -132,23 +138,81 @@ def pair_vertices(measured: np.ndarray, planned: np.ndarray) -> Pairs:
     """Pair (N, 3) measured with (M, 3) planned vertices by assignment; min(N, M) pairs."""
     rows, cols = match_vertices(measured, planned)
     order = np.argsort(cols)
-    return Pairs(measured=measured[rows[order]], planned=planned[cols[order]],
-                 planned_index=cols[order])
+    return Pairs(
+        measured=measured[rows[order]], planned=planned[cols[order]], planned_index=cols[order]
+    )
 
 
-def member_vertices(face: FacePolygon, planned: np.ndarray, *, tolerance: float = 1e-6) -> dict[str, np.ndarray]:
-    """For each member of the face, which planned vertices lie on its own face.
+@dataclasses.dataclass(frozen=True, eq=False)
+class MemberVertices:
+    """The planned vertices of a face that lie on one member's own face.
+
+    indices : (k,) int, rows of the face's planned vertex list. projections : (k, 3, 3), for
+    each vertex the projection that keeps the part of a displacement this member can cause:
+    across the member's edges through the vertex, and out of the face's plane. A member's
+    own corner (two of its edges meet there) keeps the whole displacement; where a stud
+    meets a rail, the stud takes the along-the-rail part and the rail the across part.
+    """
+
+    indices: np.ndarray
+    projections: np.ndarray
+
+    def displacement(self, displacements: np.ndarray) -> np.ndarray:
+        """(k, 3) displacements of these vertices → the member's share of each."""
+        return np.einsum("kij,kj->ki", self.projections, displacements)
+
+
+def member_vertices(
+    face: FacePolygon, planned: np.ndarray, *, tolerance: float = 1e-6
+) -> dict[str, MemberVertices]:
+    """For each member of the face, which planned vertices lie on its own face, and how.
 
     planned : (M, 3) metres, project frame (vertices of ``face``). Returns member GlobalId →
-    indices into ``planned``. A corner of the frame belongs to every board that meets there.
+    :class:`MemberVertices`. A corner of the frame belongs to every board that meets there.
     """
-    flat = shapely.points(face.to_plane(planned))
-    result: dict[str, list[int]] = {}
+    flat = face.to_plane(planned)
+    out_of_plane = np.outer(face.normal, face.normal)
+    found: dict[str, tuple[list[int], list[np.ndarray]]] = {}
     for planar in face.group.faces:
         rings = [face.to_plane(loop) for loop in planar.loops]
-        polygon = shapely.Polygon(rings[0], rings[1:])
-        near = np.flatnonzero(shapely.distance(polygon, flat) <= tolerance)
-        if near.size:
-            result.setdefault(planar.member, [])
-            result[planar.member].extend(int(i) for i in near)
-    return {member: np.unique(indices) for member, indices in result.items()}
+        for index, point in enumerate(flat):
+            normals = _edge_normals(rings, point, tolerance)
+            if not normals:
+                continue
+            indices, projections = found.setdefault(planar.member, ([], []))
+            indices.append(index)
+            projections.append(out_of_plane + _in_plane_projection(normals, face.axes))
+    return {
+        member: MemberVertices(np.array(indices), np.array(projections))
+        for member, (indices, projections) in found.items()
+    }
+
+
+def _edge_normals(
+    rings: Sequence[np.ndarray], point: np.ndarray, tolerance: float
+) -> list[np.ndarray]:
+    """Unit 2-D normals of the ring edges that pass within ``tolerance`` of ``point``."""
+    normals = []
+    for ring in rings:
+        starts, ends = ring, np.roll(ring, -1, axis=0)
+        edges = ends - starts
+        lengths = np.linalg.norm(edges, axis=1)
+        along = np.clip(
+            np.einsum("ij,ij->i", point - starts, edges) / np.maximum(lengths**2, 1e-30), 0, 1
+        )
+        distance = np.linalg.norm(starts + along[:, None] * edges - point, axis=1)
+        for edge, length in zip(
+            edges[distance <= tolerance], lengths[distance <= tolerance], strict=True
+        ):
+            if length > 0:
+                normals.append(np.array([-edge[1], edge[0]]) / length)
+    return normals
+
+
+def _in_plane_projection(normals: list[np.ndarray], axes: np.ndarray) -> np.ndarray:
+    """(3, 3) projection onto the span of 2-D ``normals`` lifted into the face's plane."""
+    stacked = np.array(normals)
+    _, singular, vt = np.linalg.svd(stacked)
+    rank = int(np.sum(singular > 1e-6 * singular[0]))
+    basis = vt[:rank] @ axes
+    return basis.T @ basis

@@ -30,8 +30,14 @@ __all__ = ["Registration", "Deviation", "ElementCheck", "CheckRun", "PSET_NAME",
 PSET_NAME = "FV_AsBuiltDeviation"
 #: The property set's length properties (IfcLengthMeasure in project units), in DESIGN.md order.
 PSET_LENGTHS = (
-    "HausdorffDistance", "MeanDeviation", "RMSDeviation", "OffsetX", "OffsetY", "OffsetZ",
-    "Tolerance", "RegistrationRMS",
+    "HausdorffDistance",
+    "MeanDeviation",
+    "RMSDeviation",
+    "OffsetX",
+    "OffsetY",
+    "OffsetZ",
+    "Tolerance",
+    "RegistrationRMS",
 )
 
 
@@ -99,8 +105,14 @@ class Deviation:
 
     def to_json(self) -> dict:
         """The property set's names and values (lengths in metres, time as ISO 8601)."""
-        lengths = (self.hausdorff, self.mean, self.rms, *map(float, self.offset), self.tolerance,
-                   self.registration_rms)
+        lengths = (
+            self.hausdorff,
+            self.mean,
+            self.rms,
+            *map(float, self.offset),
+            self.tolerance,
+            self.registration_rms,
+        )
         return {
             **{name: float(value) for name, value in zip(PSET_LENGTHS, lengths, strict=True)},
             "WithinTolerance": self.within_tolerance,
@@ -137,8 +149,12 @@ class ElementCheck:
 
     def to_json(self) -> dict:
         """The report entry: identity plus the property set's fields."""
-        return {"global_id": self.global_id, "ifc_class": self.ifc_class, "name": self.name,
-                **self.deviation.to_json()}
+        return {
+            "global_id": self.global_id,
+            "ifc_class": self.ifc_class,
+            "name": self.name,
+            **self.deviation.to_json(),
+        }
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

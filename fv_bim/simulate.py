@@ -537,13 +537,16 @@ def camera_facing(
     distance: float = 1.5,
     yaw_deg: float = 0.0,
     height_offset: float = 0.0,
+    roll_deg: float = 0.0,
     toward: np.ndarray | None = None,
 ) -> np.ndarray:
     """(4, 4) float64 camera -> project: a camera looking at the centroid of an element's
     seen face from ``distance`` metres along the face's normal.
 
     ``yaw_deg`` walks the camera around the centroid about the vertical (project z);
-    ``height_offset`` raises it (metres) while it still looks at the centroid. The side
+    ``height_offset`` raises it (metres) while it still looks at the centroid; ``roll_deg``
+    turns it about its optical axis (90: portrait, the image's long side vertical, for tall
+    walls seen from close by; positive turns the image's top to the right). The side
     seen is :func:`fv_bim.faces.frame_face`'s (``toward``: a direction from the frame to the
     camera; default the largest side). Example: :mod:`fv_bim.simulate`.
     """
@@ -551,6 +554,7 @@ def camera_facing(
         ("distance", distance),
         ("yaw_deg", yaw_deg),
         ("height_offset", height_offset),
+        ("roll_deg", roll_deg),
     ):
         if not _is_number(value):
             raise FvError(f"camera_facing: {label} is {value!r}; expected a finite number.")
@@ -561,7 +565,9 @@ def camera_facing(
     offset = _rotation(_UP, math.radians(yaw_deg)) @ (distance * face.normal)
     eye = centre + offset + height_offset * _UP
     up = _UP if np.linalg.norm(np.cross(centre - eye, _UP)) > 1e-9 * distance else face.axes[1]
-    return look_at(eye, centre, up=up)
+    matrix = look_at(eye, centre, up=up)
+    matrix[:3, :3] = matrix[:3, :3] @ _rotation(np.array([0.0, 0.0, 1.0]), math.radians(roll_deg))
+    return matrix
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:

@@ -20,7 +20,9 @@ def check_output_path(path: str | os.PathLike, *, inputs: tuple = ()) -> Path:
         raise OutputError(f"{out}: the output folder {folder} does not exist.")
     for source in inputs:
         if source is not None and out.resolve() == Path(source).resolve():
-            raise OutputError(f"{out}: the output would overwrite an input file; choose another path.")
+            raise OutputError(
+                f"{out}: the output would overwrite an input file; choose another path."
+            )
     return out
 
 

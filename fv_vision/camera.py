@@ -49,18 +49,26 @@ class Intrinsics:
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
-            raise CaptureError(f"intrinsics: image size {self.width}x{self.height} must be positive.")
+            raise CaptureError(
+                f"intrinsics: image size {self.width}x{self.height} must be positive."
+            )
         if not (np.isfinite(self.fx) and np.isfinite(self.fy) and self.fx > 0 and self.fy > 0):
-            raise CaptureError(f"intrinsics: fx={self.fx}, fy={self.fy}; expected positive focal lengths.")
+            raise CaptureError(
+                f"intrinsics: fx={self.fx}, fy={self.fy}; expected positive focal lengths."
+            )
         if not (np.isfinite(self.ppx) and np.isfinite(self.ppy)):
-            raise CaptureError(f"intrinsics: ppx={self.ppx}, ppy={self.ppy}; expected finite numbers.")
+            raise CaptureError(
+                f"intrinsics: ppx={self.ppx}, ppy={self.ppy}; expected finite numbers."
+            )
         if self.model not in DISTORTION_MODELS:
             raise CaptureError(
                 f"intrinsics: distortion model {self.model!r} is not one of {', '.join(DISTORTION_MODELS)}."
             )
         coeffs = tuple(float(c) for c in self.coeffs)
         if len(coeffs) != 5:
-            raise CaptureError(f"intrinsics: expected 5 distortion coefficients, got {len(coeffs)}.")
+            raise CaptureError(
+                f"intrinsics: expected 5 distortion coefficients, got {len(coeffs)}."
+            )
         object.__setattr__(self, "coeffs", coeffs)
 
     @property

@@ -54,7 +54,7 @@ import cv2
 import numpy as np
 
 from .camera import Intrinsics
-from .errors import RegionError
+from .errors import FvError, RegionError
 
 if TYPE_CHECKING:
     from .plane import PlaneRegion
@@ -219,6 +219,16 @@ def outline_polygons(
     module docstring for their order. Raises :class:`RegionError` when the mask is not a
     2-D boolean array, is too small, or has no closed outline.
     """
+    _check_options(
+        fill_below=fill_below,
+        smooth=smooth,
+        epsilon=epsilon,
+        min_side=min_side,
+        min_turn_deg=min_turn_deg,
+        corner_margin=corner_margin,
+        edge_offset=edge_offset,
+        min_pixels=min_pixels,
+    )
     image = _validate_mask(mask, seed, min_pixels)
     cleaned, origin = _clean(image, seed, smooth=smooth, min_pixels=min_pixels)
     loops = [loop + origin for loop in _trace(cleaned, fill_below)]
@@ -238,6 +248,26 @@ def outline_polygons(
         )
     holes.sort(key=lambda h: (round(float(h[:, 0].mean()), 6), float(h[:, 1].mean())))
     return outer, tuple(holes)
+
+
+def _check_options(**options) -> None:
+    limits = {
+        "fill_below": (0, math.inf),
+        "smooth": (0, 50),
+        "epsilon": (0.1, 100.0),
+        "min_side": (0, math.inf),
+        "min_turn_deg": (0, 89.0),
+        "corner_margin": (0, math.inf),
+        "edge_offset": (0, 1.0),
+        "min_pixels": (1, math.inf),
+    }
+    for name, value in options.items():
+        low, high = limits[name]
+        integer = name in ("smooth", "min_pixels")
+        ok = isinstance(value, int | np.integer) if integer else isinstance(value, int | float)
+        if not ok or not low <= value <= high:
+            kind = "an integer" if integer else "a number"
+            raise FvError(f"{name}={value!r}: expected {kind} from {low} to {high}.")
 
 
 def _validate_mask(mask: np.ndarray, seed: tuple[int, int] | None, min_pixels: int) -> np.ndarray:
@@ -339,7 +369,11 @@ def _loop_corners(
         outward = inside * np.array([direction[1], -direction[0]])
         if hole:
             outward = -outward
-        edge = _digital_edge(used, outward, edge_offset)
+        # The pixels of a digital straight line lie in a band under a pixel wide (a little
+        # more about a least-squares line tilted by its steps); noisy sides skip the search.
+        residual = (used - centre) @ np.array([-direction[1], direction[0]])
+        clean = float(residual.max() - residual.min()) < 1.5
+        edge = _digital_edge(used, outward, edge_offset) if clean else None
         if edge is None:
             shift = edge_offset * max(abs(outward[0]), abs(outward[1]))
             edge = (centre + shift * outward, direction)
@@ -347,8 +381,8 @@ def _loop_corners(
     # A corner is trusted as far from the coarse one as the cleaning and Douglas–Peucker
     # can put it, and no farther than a small share of its shorter side.
     coarse = points[corners]
-    chord = np.hypot(*(np.roll(coarse, -1, axis=0) - coarse).T)
-    reach = np.minimum(3.0 * epsilon, 0.3 * np.minimum(chord, np.roll(chord, 1)))
+    chord = np.hypot(*(_next(coarse) - coarse).T)
+    reach = np.minimum(3.0 * epsilon, 0.3 * np.minimum(chord, _previous(chord)))
     result = np.array(
         [
             _intersect(edges[i - 1], edges[i], coarse[i], reach=float(reach[i]))
@@ -377,7 +411,15 @@ def _digital_edge(pixels: np.ndarray, outward: np.ndarray, edge_offset: float):
     low, high = t + edge_offset - 0.5, t + edge_offset + 0.5
     # Only the pixels on the convex hull of (s, t) can bind (exact on integer pixels).
     hull = cv2.convexHull(np.stack([s, t], axis=1).astype(np.int32), returnPoints=False)[:, 0]
-    centre = _preimage_centre(x[hull], low[hull], high[hull])
+    # Some line fits when the hull is less than a pixel high along the slope of one of its
+    # edges (the least height is met there): a quick no for noisy sides.
+    hx, ht = x[hull], t[hull]
+    dx, dt = _next(hx) - hx, _next(ht) - ht
+    slopes = np.append(dt[dx != 0] / dx[dx != 0], 0.0)
+    heights = ht[None, :] - slopes[:, None] * hx[None, :]
+    if float((heights.max(axis=1) - heights.min(axis=1)).min()) >= 1.0:
+        return None
+    centre = _preimage_centre(hx, low[hull], high[hull])
     if centre is None:
         return None
     a, b = centre
@@ -412,11 +454,11 @@ def _preimage_centre(x: np.ndarray, low: np.ndarray, high: np.ndarray):
         return None
     mean = corners.mean(axis=0)
     corners = corners[np.argsort(np.arctan2(*(corners - mean).T[::-1]))]
-    cross = corners[:, 0] * np.roll(corners[:, 1], -1) - np.roll(corners[:, 0], -1) * corners[:, 1]
+    cross = corners[:, 0] * _next(corners[:, 1]) - _next(corners[:, 0]) * corners[:, 1]
     area = cross.sum() / 2
     if area < 1e-9:
         return None
-    return ((corners + np.roll(corners, -1, axis=0)) * cross[:, None]).sum(axis=0) / (6 * area)
+    return ((corners + _next(corners)) * cross[:, None]).sum(axis=0) / (6 * area)
 
 
 def _corner_indices(
@@ -445,8 +487,8 @@ def _corner_indices(
 def _drop_flattest(points: np.ndarray, idx: list[int], *, min_turn: float):
     """Drop the corner turning least if it turns less than ``min_turn``; None if none does."""
     p = points[idx]
-    side = np.roll(p, -1, axis=0) - p
-    incoming = np.roll(side, 1, axis=0)
+    side = _next(p) - p
+    incoming = _previous(side)
     cross = incoming[:, 0] * side[:, 1] - incoming[:, 1] * side[:, 0]
     turn = np.abs(np.arctan2(cross, (incoming * side).sum(axis=1)))
     flattest = int(np.argmin(turn))
@@ -458,7 +500,7 @@ def _drop_flattest(points: np.ndarray, idx: list[int], *, min_turn: float):
 def _merge_shortest(points: np.ndarray, idx: list[int], *, min_side: float):
     """Merge the shortest side into one corner if shorter than ``min_side``; None if none is."""
     p = points[idx]
-    length = np.hypot(*(np.roll(p, -1, axis=0) - p).T)
+    length = np.hypot(*(_next(p) - p).T)
     shortest = int(np.argmin(length))
     if length[shortest] < min_side:
         a, b = idx[shortest], idx[(shortest + 1) % len(idx)]
@@ -480,7 +522,7 @@ def _merge_artefact(
     """
     n, k = len(points), len(idx)
     p = points[idx]
-    length = np.hypot(*(np.roll(p, -1, axis=0) - p).T)
+    length = np.hypot(*(_next(p) - p).T)
     short = length <= 8.0 * epsilon
     if short.all() or not short.any():
         return None
@@ -579,6 +621,15 @@ def _intersect(first, second, near: np.ndarray, *, reach: float = math.inf) -> n
     on1 = c1 + ((near - c1) @ t1) * t1
     on2 = c2 + ((near - c2) @ t2) * t2
     return (on1 + on2) / 2
+
+
+def _next(values: np.ndarray) -> np.ndarray:
+    """The next element of a closed loop at each place (np.roll by -1, without its cost)."""
+    return np.concatenate((values[1:], values[:1]))
+
+
+def _previous(values: np.ndarray) -> np.ndarray:
+    return np.concatenate((values[-1:], values[:-1]))
 
 
 def _signed_area(loop: np.ndarray) -> float:

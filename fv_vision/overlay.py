@@ -29,7 +29,9 @@ _OUTLINE_RGB = (255, 255, 255)
 _PLANNED_RGB = (255, 60, 200)
 
 
-def colourise_depth(depth: np.ndarray, *, near: float | None = None, far: float | None = None) -> np.ndarray:
+def colourise_depth(
+    depth: np.ndarray, *, near: float | None = None, far: float | None = None
+) -> np.ndarray:
     """(H, W) float64 metres, NaN = no data → (H, W, 3) uint8 RGB; no data is black.
 
     The colour range is the 2nd–98th percentile of the valid depth unless given.
@@ -72,15 +74,24 @@ def render_overlay(
     return image
 
 
-def _draw_loops(image: np.ndarray, loops: Sequence[np.ndarray], rgb, *, corners: bool = False) -> None:
+def _draw_loops(
+    image: np.ndarray, loops: Sequence[np.ndarray], rgb, *, corners: bool = False
+) -> None:
     scale = 1 << _SUBPIXEL_BITS
     for loop in loops:
         points = np.round(np.asarray(loop, np.float64) * scale).astype(np.int32).reshape(-1, 1, 2)
         cv2.polylines(image, [points], True, rgb, 1, cv2.LINE_AA, shift=_SUBPIXEL_BITS)
         if corners:
             for point in points[:, 0]:
-                cv2.circle(image, tuple(int(c) for c in point), 3 * scale, rgb, 1, cv2.LINE_AA,
-                           shift=_SUBPIXEL_BITS)
+                cv2.circle(
+                    image,
+                    tuple(int(c) for c in point),
+                    3 * scale,
+                    rgb,
+                    1,
+                    cv2.LINE_AA,
+                    shift=_SUBPIXEL_BITS,
+                )
 
 
 def write_png(path: str | os.PathLike, image_rgb: np.ndarray, *, inputs: tuple = ()) -> Path:

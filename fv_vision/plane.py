@@ -8,9 +8,11 @@ and repeat until the region stops changing.
 
 Every threshold is derived from the depth camera's noise, which grows with the square of
 the depth: ``sigma(z) = sensor.depth_rms(z, fx)`` for one frame, times a noise scale that is
-measured in the image around the seed (a filtered image of 30 frames is several times
-quieter than one frame). So the same settings separate a board from a wall 0.1 m behind it
-at 1 m and at 3 m, on one frame or on thirty.
+measured in the image, around the seed and on the region (a filtered image of 30 frames is
+about three times quieter than one frame; one frame of a far, textureless wall can be twice
+as noisy as the model). So the same settings separate a board from a wall 0.1 m behind it
+at 1 m and at 3 m, on one frame or on thirty. The angle test widens on noisy images to three
+times the normals' own noise, so it does not cut a wall into islands.
 
 Real D4xx images have holes and flying pixels. The connected piece is found with holes of
 up to ``2 * gap`` pixels bridged (the mask itself never holds a pixel without depth), and
@@ -18,9 +20,10 @@ normals are smoothed over a small window, so isolated bad pixels do not stop the
 Pixels at the region's edges whose normals are smeared by that window are given back when
 their depth lies on the plane.
 
-For speed, a first pass over the whole image with the depth test alone bounds the region;
-normals and the refits are computed inside that box only (and over the whole image when
-the region reaches the box's edge).
+For speed, a coarse pass on every third pixel with the depth test alone fits the plane to
+the whole face and bounds the region; normals and the full-size passes are computed inside
+that box only (over the whole image if the region reaches the box's side). See
+``docs/filters.md`` for the steps and their measurements.
 
 Example: a 100 x 80 pixel panel turned 30 degrees, in front of a wall 2.5 m away.
 
@@ -109,7 +112,7 @@ def grow_plane(
         around the seed and on the region (robustly), and clamped to [0.2, 3].
     gap : holes (no depth) up to ``2 gap`` pixels wide do not split the region.
     max_iterations : refits at most; growth stops earlier when the region settles (changes
-        by 0.1 % or less).
+        by 0.5 % or less).
 
     Warns :class:`~fv_vision.errors.FvWarning` when the region touches the image border.
     Raises :class:`~fv_vision.errors.RegionError` when no plane can be fitted at the seed.
@@ -117,29 +120,70 @@ def grow_plane(
     z = _check_image(depth, intrinsics)
     _check_options(k, max_angle_deg, noise, gap, snap, normal_radius, max_iterations)
     seed = _snap_seed(z, seed, snap)
+    options = dict(
+        k=k, max_angle_deg=max_angle_deg, noise=noise, gap=gap, max_iterations=max_iterations
+    )
+    region = _grow_at_radius(z, intrinsics, seed, sensor, normal_radius, **options)
+    # A normal window as wide as the boards smears every normal on them (a 38 mm stud is
+    # 7 px wide at 2.2 m): grow again with smaller windows until two windows fit across.
+    while normal_radius > 1 and _thickness(region.mask) < 2 * (4 * normal_radius + 1):
+        normal_radius -= 1
+        region = _grow_at_radius(z, intrinsics, seed, sensor, normal_radius, **options)
+    if region.touches_border:
+        warnings.warn(
+            f"seed ({seed[0]}, {seed[1]}): the plane region reaches the image border; its "
+            "outline may be cut.",
+            FvWarning,
+            stacklevel=2,
+        )
+    return region
+
+
+def _thickness(mask: np.ndarray) -> float:
+    """The typical width of the region's boards, pixels: twice its area over its rim.
+
+    A strip w pixels wide has two rim pixels per w pixels of area, whatever its length, and
+    the junctions of a frame's boards hardly change the ratio (unlike a largest inscribed
+    circle, which a corner inflates).
+    """
+    inside = np.pad(mask, 1).view(np.uint8)
+    rim = np.count_nonzero(inside & ~cv2.erode(inside, _CROSS).astype(bool))
+    return 2.0 * np.count_nonzero(inside) / max(rim, 1)
+
+
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+
+def _grow_at_radius(
+    z, intrinsics, seed, sensor, normal_radius, *, k, max_angle_deg, noise, gap, max_iterations
+) -> PlaneRegion:
+    """One growth with normals from windows of ``4 normal_radius + 1`` pixels."""
     image = _Scene.whole(z, intrinsics, sensor, normal_radius)
     normal, offset, measured = _fit_seed_window(image, seed, k)
     scale = _clamp_noise(measured) if noise is None else float(noise)
     # The seed window's plane is only good near the seed: the coarse pass takes at least the
     # one-frame sigma, so that a refit on a large region replaces it.
-    loose = k * max(scale, 1.0)
-    settings = _Growth(k, scale, 0.0, gap, max_iterations)
-    coarse, normal, offset, factor = _coarse_region(image, seed, normal, offset, loose, settings)
-    if noise is None and coarse.sum() >= 3:
-        coarse_scene = image.thin(factor)
-        scale = _clamp_noise(max(measured, coarse_scene.noise_scale(coarse, normal, offset)))
-        settings = dataclasses.replace(settings, scale=scale)
+    coarse, normal, offset, factor, spread = _coarse_region(
+        image, seed, normal, offset, k * max(scale, 1.0), gap, max_iterations
+    )
+    if noise is None:
+        scale = _clamp_noise(max(measured, spread))
     angle = max(max_angle_deg, _normal_noise_deg(image, seed, scale))
-    settings = dataclasses.replace(settings, cos_max=math.cos(math.radians(angle)))
-    margin = factor + 2 * image.reach + gap + 2
-    scene = image.crop(_bounding_box(coarse, factor, seed, margin))
-    measured = measured if noise is None else None
-    # After a coarse pass over a thinned image the plane is fitted to a large region already.
-    settings = dataclasses.replace(settings, loose_first=factor == 1)
-    grown = _grow(scene, seed, normal, offset, measured, settings)
+    settings = _Growth(
+        k=k,
+        scale=scale,
+        cos_max=math.cos(math.radians(angle)),
+        gap=gap,
+        max_iterations=max_iterations,
+        loose_first=factor == 1,  # else the coarse pass has fitted the plane to the region
+        adapt=noise is None,
+    )
+    box = _bounding_box(coarse, factor, seed, factor + 2 * image.reach + gap + 2)
+    scene = image.crop(box)
+    grown = _grow(scene, seed, normal, offset, settings)
     if grown is not None and scene is not image and scene.cut(grown[0], gap + 1):
-        grown = _grow(image, seed, normal, offset, measured, settings)
-        scene = image
+        scene = image  # the region reached the box's side: grow again over the whole image
+        grown = _grow(scene, seed, normal, offset, settings)
     if grown is None:
         raise RegionError(
             f"seed ({seed[0]}, {seed[1]}): no plane grows from it; pick a pixel inside a flat "
@@ -149,13 +193,6 @@ def grow_plane(
     normal, offset, rms = scene.fit(mask)
     mask = scene.paste(mask)
     touches = _touches_border(mask, gap)
-    if touches:
-        warnings.warn(
-            f"seed ({seed[0]}, {seed[1]}): the plane region reaches the image border; its "
-            "outline may be cut.",
-            FvWarning,
-            stacklevel=2,
-        )
     return PlaneRegion(
         mask=mask,
         normal=normal,
@@ -170,44 +207,40 @@ def grow_plane(
 
 @dataclasses.dataclass(frozen=True)
 class _Growth:
+    """The thresholds of the growing passes."""
+
     k: float
-    scale: float
-    cos_max: float
+    scale: float  # the image's noise, in one-frame sigmas
+    cos_max: float  # of the largest angle between a pixel's normal and the plane's
     gap: int
     max_iterations: int
-    loose_first: bool = True  # the first pass takes at least the one-frame sigma
+    loose_first: bool  # the first pass takes at least the one-frame sigma
+    adapt: bool  # the noise scale is measured (it may grow with the region)
 
 
 def _grow(
-    scene: _Scene,
-    seed: tuple[int, int],
-    normal: np.ndarray,
-    offset: float,
-    measured: float | None,
-    settings: _Growth,
+    scene: _Scene, seed: tuple[int, int], normal: np.ndarray, offset: float, settings: _Growth
 ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
-    """Grow, refit and repeat inside ``scene``: (mask, normal, d, noise scale), or None.
-
-    ``measured`` is the seed window's noise scale, or None when the scale is fixed.
-    """
+    """Grow, refit and repeat inside ``scene``: (mask, normal, d, noise scale), or None."""
     local = scene.local(seed)
-    scale = settings.scale
     mask = None
+    scale = settings.scale
     for iteration in range(settings.max_iterations):
         loose = iteration == 0 and settings.loose_first
         sigmas = settings.k * (max(scale, 1.0) if loose else scale)
         candidates = scene.on_plane(normal, offset, sigmas) & scene.facing(normal, settings.cos_max)
         grown = _seed_component(candidates, scene.bridgeable, local, settings.gap)
-        if grown.sum() < 3:
+        if _collapsed(grown, mask):
             break
-        settled = mask is not None and np.count_nonzero(grown ^ mask) <= 0.005 * grown.sum()
+        if mask is not None and np.count_nonzero(grown ^ mask) <= 0.005 * grown.sum():
+            mask = grown  # settled: the plane fitted to the last region stands
+            break
         mask = grown
         normal, offset, _ = scene.fit(mask)
-        if measured is not None:
-            scale = _clamp_noise(max(measured, scene.noise_scale(mask, normal, offset)))
-        if settled:
-            break
-    if mask is None or mask.sum() < 3:
+        if settings.adapt:
+            # The full-size region can show more noise than the coarse one (a wall's far end).
+            scale = _clamp_noise(max(scale, scene.noise_scale(mask, normal, offset)))
+    if mask is None:
         return None
     on_plane = scene.on_plane(normal, offset, settings.k * scale)
     mask = _complete_edges(mask, on_plane, scene, local, settings.gap)
@@ -269,31 +302,44 @@ def _coarse_region(
     normal: np.ndarray,
     offset: float,
     sigmas: float,
-    settings: _Growth,
-) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """Grow on every ``factor``-th pixel with the depth test alone: (mask, normal, d, factor).
+    gap: int,
+    max_iterations: int,
+) -> tuple[np.ndarray, np.ndarray, float, int, float]:
+    """Grow on every ``factor``-th pixel with the depth test alone.
 
     It bounds the region and replaces the seed window's plane, which is only good near the
-    seed, at a small part of the cost of a full-size pass. The mask is on the coarse grid
-    (pixel (i, j) is image pixel (factor i, factor j)); a small image is not thinned.
+    seed, at a small part of the cost of a full-size pass. Returns the mask on the coarse
+    grid (pixel (i, j) is image pixel (factor i, factor j); a small image is not thinned),
+    the plane (normal, d), the factor and the region's noise scale (0 if it has none).
     """
     height, width = image.shape
     factor = max(1, int(math.sqrt(height * width / _COARSE_PIXELS)))
     coarse = image.thin(factor)
     local = (seed[0] // factor, seed[1] // factor)
-    gap = max(1, round(settings.gap / factor))
+    gap = max(1, round(gap / factor))
     holes = ~coarse.valid
     mask = np.zeros(coarse.shape, bool)
-    for _ in range(settings.max_iterations):
+    for _ in range(max_iterations):
         grown = _seed_component(coarse.on_plane(normal, offset, sigmas), holes, local, gap)
-        if grown.sum() < 3:
+        if _collapsed(grown, mask):
             break
         settled = np.count_nonzero(grown ^ mask) <= 0.002 * grown.sum()
         mask = grown
         normal, offset, _ = coarse.fit(mask)
         if settled:
             break
-    return mask, normal, offset, factor
+    spread = coarse.noise_scale(mask, normal, offset) if mask.any() else 0.0
+    return mask, normal, offset, factor, spread
+
+
+def _collapsed(grown: np.ndarray, previous: np.ndarray | None) -> bool:
+    """Whether a pass lost the region: too few pixels to fit, or under half the last one.
+
+    A refit can tilt the plane off the seed's surface (towards a larger one next to it);
+    then the last region and its plane are kept.
+    """
+    count = np.count_nonzero(grown)
+    return count < 3 or (previous is not None and count < 0.5 * np.count_nonzero(previous))
 
 
 # The coarse pass thins the image to about this many pixels (3 x 3 thinning at 848 x 480).
@@ -368,8 +414,8 @@ class _Scene:
         return 2 * self.radius
 
     @functools.cached_property
-    def normals(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The normals' x, y, z: (h, w) float32 unit, towards the camera, NaN = unknown."""
+    def normals(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`_normals` of the box: three unscaled components and their length."""
         return _normals(
             self.depth32, self.valid, self.ray_x, self.ray_y, self.intrinsics, self.radius
         )
@@ -377,7 +423,14 @@ class _Scene:
     @functools.cached_property
     def bridgeable(self) -> np.ndarray:
         """(h, w) bool: no depth or no normal, the holes a region may be bridged over."""
-        return ~self.valid | np.isnan(self.normals[2])
+        known = np.zeros(self.shape, bool)
+        known[self._inner] = np.isfinite(self.normals[3])
+        return ~(self.valid & known)
+
+    @property
+    def _inner(self) -> tuple[slice, slice]:
+        r = self.radius
+        return slice(r, self.shape[0] - r), slice(r, self.shape[1] - r)
 
     def local(self, pixel: tuple[int, int]) -> tuple[int, int]:
         """An image pixel (u, v) in this box's coordinates."""
@@ -423,26 +476,26 @@ class _Scene:
 
     def facing(self, normal: np.ndarray, cos_max: float) -> np.ndarray:
         """Pixels whose normal is within the angle of ``normal`` (either way round)."""
-        x, y, z = self.normals
+        x, y, z, length = self.normals
         dot = cv2.addWeighted(x, float(normal[0]), y, float(normal[1]), 0.0)
         dot = cv2.scaleAdd(z, float(normal[2]), dot)
-        return np.abs(dot) >= np.float32(cos_max)
-
-    def points(self, index: np.ndarray) -> np.ndarray:
-        """(N, 3) float64 points, metres, camera frame, of the pixels at flat ``index``."""
-        return self.columns(index).T
+        result = np.zeros(self.shape, bool)
+        result[self._inner] = np.abs(dot) >= np.float32(cos_max) * length
+        return result
 
     def columns(self, index: np.ndarray) -> np.ndarray:
         """(3, N) float64 x, y, z, metres, camera frame, of the pixels at flat ``index``."""
-        if self.step == 1 and self.origin == (0, 0):
+        if self.step == 1 and self.shape == self.intrinsics.shape:
             pixel = index
         else:
             rows, cols = np.divmod(index, self.shape[1])
             start = self.origin[0] * self.intrinsics.width + self.origin[1]
             pixel = rows * (self.step * self.intrinsics.width) + cols * self.step + start
-        z = self.image_depth.take(pixel)
-        ray_x, ray_y = self.image_rays
-        return np.stack([ray_x.take(pixel) * z, ray_y.take(pixel) * z, z])
+        columns = np.empty((3, len(pixel)))
+        z = self.image_depth.take(pixel, out=columns[2])
+        for row, ray in enumerate(self.image_rays):
+            np.multiply(ray.take(pixel, out=columns[row]), z, out=columns[row])
+        return columns
 
     def fit(self, mask: np.ndarray) -> tuple[np.ndarray, float, float]:
         """:func:`fit_plane` to the points under ``mask``."""
@@ -477,17 +530,21 @@ def _normals(
     ray_y: np.ndarray,
     intrinsics: Intrinsics,
     radius: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unit normals from the gradient of inverse depth, box-averaged over the window.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Normals, unscaled, from the gradient of inverse depth box-averaged over the window.
 
     On a plane ``n . p + d = 0`` the inverse depth ``q = -(n . ray) / d`` is linear in the
-    pixel, so ``n`` is parallel to ``(fx q_u, fy q_v, q - fx q_u x - fy q_v y)`` (x, y the
+    pixel, so ``-n`` is parallel to ``(fx q_u, fy q_v, q - fx q_u x - fy q_v y)`` (x, y the
     ray's): one box filter and two differences, where a point map needs three of each.
 
-    depth : (h, w) float32 metres, NaN = no data; valid : where it has depth. Returns the
-    normals' x, y, z, each (h, w) float32, facing the camera, NaN where a difference has no
-    data on one side.
+    depth : (h, w) float32 metres, NaN = no data; valid : where it has depth. Returns those
+    three components and their length for the pixels ``radius`` or more from the box's
+    sides, each (h - 2 radius, w - 2 radius) float32; NaN where a difference has no data.
     """
+    height, width = depth.shape
+    if min(height, width) <= 2 * radius:
+        empty = np.full((max(height - 2 * radius, 0), max(width - 2 * radius, 0)), np.nan)
+        return (empty.astype(np.float32),) * 4
     size = (2 * radius + 1, 2 * radius + 1)
     # A 3 x 3 median first: it keeps a plane (the median of a linear function over a
     # symmetric window is its centre value) and edges, and drops isolated flying pixels,
@@ -500,23 +557,17 @@ def _normals(
         valid.astype(np.float32), -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT
     )
     summed = cv2.boxFilter(inverse, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    mean = np.full_like(depth, np.nan)
-    np.divide(summed, count, out=mean, where=count > 0.5)
-    height, width = depth.shape
-    h = radius
-    normals = tuple(np.full((height, width), np.nan, np.float32) for _ in range(3))
-    if height <= 2 * h or width <= 2 * h:
-        return normals
-    inner = (slice(h, height - h), slice(h, width - h))
-    grad_u = (mean[h:-h, 2 * h :] - mean[h:-h, : -2 * h]) * np.float32(intrinsics.fx / (2 * h))
-    grad_v = (mean[2 * h :, h:-h] - mean[: -2 * h, h:-h]) * np.float32(intrinsics.fy / (2 * h))
-    along = mean[inner] - grad_u * ray_x[inner] - grad_v * ray_y[inner]
-    # q > 0, so (grad_u, grad_v, along) = -n / d points away from the camera: flip it.
     with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.float32(-1.0) / np.sqrt(grad_u * grad_u + grad_v * grad_v + along * along)
-    for full, component in zip(normals, (grad_u, grad_v, along), strict=True):
-        full[inner] = component * scale
-    return normals
+        mean = summed / count  # 0 / 0 = NaN where the box has no depth
+    h = radius
+    inner = (slice(h, -h), slice(h, -h))
+    grad_u = cv2.subtract(mean[h:-h, 2 * h :], mean[h:-h, : -2 * h])
+    grad_u *= np.float32(intrinsics.fx / (2 * h))
+    grad_v = cv2.subtract(mean[2 * h :, h:-h], mean[: -2 * h, h:-h])
+    grad_v *= np.float32(intrinsics.fy / (2 * h))
+    along = mean[inner] - grad_u * ray_x[inner] - grad_v * ray_y[inner]
+    length = cv2.magnitude(cv2.magnitude(grad_u, grad_v), along)
+    return grad_u, grad_v, along, length
 
 
 def _snap_seed(z: np.ndarray, seed: tuple[int, int], snap: int) -> tuple[int, int]:
@@ -567,7 +618,7 @@ def _fit_seed_window(
             f"seed ({u}, {v}): too few pixels with depth around it to fit a plane "
             f"({len(core)} of 25); pick a pixel inside a surface."
         )
-    normal, offset, _ = fit_plane(scene.points(core))
+    normal, offset, _ = _fit_columns(scene.columns(core))
     spread = math.inf
     for half in (5, 5, 10, 20):
         area = _window_pixels(scene, seed, half)
@@ -580,7 +631,7 @@ def _fit_seed_window(
         if wider > 2.5 * spread or len(inside) < max(6, len(area) // 2):
             break
         spread = min(spread, wider) if half == 5 else wider
-        normal, offset, _ = fit_plane(scene.points(inside))
+        normal, offset, _ = _fit_columns(scene.columns(inside))
     area = _window_pixels(scene, seed, 5)
     ratio = scene.relative_error(normal, offset, area) / scene.relative.take(area)
     ratio = ratio[np.abs(ratio) <= k].astype(np.float64)
@@ -606,15 +657,16 @@ def _seed_component(
     candidates, bridgeable : (h, w) bool; ``bridgeable`` marks the holes (no depth, no
     normal) that may join two pieces. Returns (h, w) bool, a subset of ``candidates``.
     """
-    layer = candidates.view(np.uint8)
+    layer = candidates.astype(np.uint8)
     if gap > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap + 1, 2 * gap + 1))
-        layer = layer | (cv2.dilate(layer, kernel) & bridgeable.view(np.uint8))
-    _, labels = cv2.connectedComponents(layer, connectivity=8)
-    label = _label_near(labels, seed, gap + 2)
-    if label == 0:
+        layer |= cv2.dilate(layer, kernel) & bridgeable.view(np.uint8)
+    start = _nearest_set(layer, seed, gap + 2)
+    if start is None:
         return np.zeros_like(candidates)
-    return (labels == label) & candidates
+    # A flood fill from the seed costs what the region costs; labelling the image, more.
+    cv2.floodFill(layer, None, start, 2, 0, 0, 8)
+    return (layer == 2) & candidates
 
 
 def _bounding_box(
@@ -633,19 +685,17 @@ def _bounding_box(
     )
 
 
-def _label_near(labels: np.ndarray, seed: tuple[int, int], reach: int) -> int:
-    """The label at the seed, else the one nearest to it within ``reach`` pixels (0 = none)."""
+def _nearest_set(layer: np.ndarray, seed: tuple[int, int], reach: int) -> tuple[int, int] | None:
+    """The seed if ``layer`` is set there, else the nearest set pixel within ``reach``."""
     u, v = seed
-    if labels[v, u]:
-        return int(labels[v, u])
-    height, width = labels.shape
+    if layer[v, u]:
+        return u, v
     v0, u0 = max(v - reach, 0), max(u - reach, 0)
-    near = labels[v0 : v + reach + 1, u0 : u + reach + 1]
-    rows, cols = np.nonzero(near)
+    rows, cols = np.nonzero(layer[v0 : v + reach + 1, u0 : u + reach + 1])
     if len(rows) == 0:
-        return 0
+        return None
     best = np.argmin((rows + v0 - v) ** 2 + (cols + u0 - u) ** 2)
-    return int(near[rows[best], cols[best]])
+    return int(cols[best] + u0), int(rows[best] + v0)
 
 
 def _complete_edges(

@@ -3,7 +3,9 @@
 A capture is made in two stages. First the scene is ray-cast exactly, one ray through each
 pixel centre (and a few sub-pixel rays where a depth edge crosses a pixel): the frame is the
 extrusion of a polygon with holes (front face, back face and every side face of its boards,
-the inner sides of the holes included) in front of an optional fronto-parallel wall. Then a
+the inner sides of the holes included) in front of an optional fronto-parallel wall; a scene
+(:func:`simulate_scene`) holds several such solids, each with its own pose, and round survey
+targets facing the camera. Then a
 D4xx stereo model (:class:`StereoModel`) turns the geometric depth into what the camera
 reports, frame by frame, in disparity space: correlated noise with a static and a temporal
 part, subpixel and depth quantisation, dropouts, flying pixels at depth edges, occlusion

@@ -97,6 +97,14 @@ def test_trace_prints_the_entity_chain_of_every_point(capsys):
     ), point_lines
 
 
+def test_elements_can_be_given_in_one_or_several_options(capsys):
+    path = str(shared_data(MINIMAL))
+    members = [m.GlobalId for m in open_model(path).file.by_type("IfcMember")[:3]]
+    assert main(["points", path, "--element", *members[:2], "--element", members[2]]) == 0
+    listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()[:-1]]
+    assert listed == members
+
+
 def test_geom_elements_say_why_in_the_listing(capsys):
     path = shared_data("ifc/IOSfiles_539--rotated-studs--augmented.ifc")
     assert main(["points", str(path), "--ifc-class", "IfcBeam"]) == 0

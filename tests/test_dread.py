@@ -124,8 +124,8 @@ def test_every_traced_point_is_an_ifcopenshell_vertex(path):
     counts = Counter(e.source for e in traced)
     if path.name in EXPECTED_SOURCES:
         assert dict(counts) == EXPECTED_SOURCES[path.name]
-    else:  # sample models: authored as Breps or extrusions, every member traced
-        assert set(counts) <= {"brep", "extrusion"} and counts
+    else:  # sample models: authored for the traces, so none needs IfcOpenShell's geometry
+        assert counts and "geom" not in counts
 
 
 def test_the_dds_cad_frame_traces_its_plain_members_and_gives_clipped_ones_to_geom():

@@ -141,7 +141,9 @@ def test_spatial_filter_does_not_shift_a_plane():
 def test_spatial_filter_keeps_a_plane_exact():
     truth = plane_depth(TILTED, 1.3)
     truth[:, 120:] = np.nan
-    assert np.allclose(spatial_filter(truth, CAM), truth, rtol=0, atol=1e-12, equal_nan=True)
+    truth[60, 60] = np.nan
+    # Exact up to its float32 arithmetic: 0.1 um at 1.3 m.
+    assert np.allclose(spatial_filter(truth, CAM), truth, rtol=0, atol=1e-6, equal_nan=True)
 
 
 def test_spatial_filter_does_not_move_a_step_edge():

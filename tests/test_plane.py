@@ -7,7 +7,6 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import shared_data
 
 from fv_vision import sim
 from fv_vision.camera import D435, D455, Intrinsics
@@ -95,6 +94,35 @@ def test_noisy_tilted_plane_is_recovered_within_its_noise():
     rays = pixel_rays(CAM)
     across = sigma * np.abs(rays @ normal)  # a depth error moves a point along its ray
     assert region.rms == pytest.approx(float(np.sqrt(np.mean(across**2))), rel=0.05)
+
+
+def test_a_plane_in_the_image_corner_is_fitted_from_its_own_pixels():
+    # A region whose search box starts at the image's first row and column but is narrower
+    # than the image: its pixels must still be read from the right places.
+    cam = sim.d455_intrinsics(424, 240)
+    normal = unit([0.3, 0.2, -1.0])
+    depth = plane_depth(cam, normal, 1.1)
+    depth[:, 150:] = np.nan
+    depth[110:, :] = np.nan
+    region = grow_quietly(depth, cam, (40, 30))
+    assert angle_deg(region.normal, normal) < 1e-6
+    assert region.d == pytest.approx(1.1, abs=1e-9)
+    assert region.pixels == 110 * 150
+
+
+def test_thin_boards_far_away_are_grown_whole():
+    # 38 mm studs at 2.2 m are 7 px wide: normals from wide windows smear on them.
+    shape = sim.FrameShape(
+        "ladder",
+        np.array([[0, 0], [1.2, 0], [1.2, 0.6], [0, 0.6]]) - [0.6, 0.3],
+        (np.array([[0.038, 0.038], [0.038, 0.562], [0.581, 0.562], [0.581, 0.038]]) - [0.6, 0.3],
+         np.array([[0.619, 0.038], [0.619, 0.562], [1.162, 0.562], [1.162, 0.038]]) - [0.6, 0.3]),
+    )
+    shot = sim.simulate_capture(shape, sim.pose_facing(2.2), frames=10, wall_distance=3.2)
+    depth = filter_capture(shot.capture)
+    u, v = shot.capture.intrinsics.project(shot.pose[:3, :3] @ [-0.581, 0.0, 0.0] + shot.pose[:3, 3])
+    region = grow_quietly(depth, shot.capture.intrinsics, (int(round(u)), int(round(v))))
+    assert iou(region.mask, shot.front_mask) > 0.85
 
 
 def test_fit_plane_faces_the_camera():
@@ -234,11 +262,16 @@ def test_bad_depth_images_are_errors_naming_what_was_expected():
 # --- the real D435 recording ----------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def corner():
-    path = shared_data("depth/librealsense_corner_walls_d435/single_depth_color_640x480.bag")
+@functools.lru_cache(maxsize=1)
+def filtered_recording(path: str) -> tuple:
     capture = load_capture(path)
     return capture, filter_capture(capture)
+
+
+@pytest.fixture
+def corner(d435_bag):
+    """The real D435 recording (conftest's ``d435_bag``: skips when absent), filtered."""
+    return filtered_recording(str(d435_bag))
 
 
 # Seeds picked on the depth image: the far wall on the left (about 1.8 m), the near wall on

@@ -379,14 +379,7 @@ def test_a_missing_transform_file_is_refused(tmp_path):
 
 
 def fv(*argv: str) -> int:
-    """``fv`` in-process through its real entry point (``register`` added if not yet listed)."""
-    if "register" not in cli.SUBCOMMANDS:
-        previous = cli.SUBCOMMANDS
-        cli.SUBCOMMANDS = (*previous, "register")
-        try:
-            return cli.main(list(argv))
-        finally:
-            cli.SUBCOMMANDS = previous
+    """``fv`` in-process through its real entry point."""
     return cli.main(list(argv))
 
 
@@ -588,8 +581,6 @@ def test_fv_register_refuses_a_capture_whose_intrinsics_do_not_fit(tmp_path, cap
 
 
 def test_fv_register_runs_as_a_subprocess(wall_scene):
-    if "register" not in cli.SUBCOMMANDS:
-        pytest.skip("the lead has not yet listed 'register' in fv_bim.cli.SUBCOMMANDS")
     folder, capture = wall_scene
     done = subprocess.run(
         [

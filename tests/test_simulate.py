@@ -213,6 +213,9 @@ def test_camera_facing_looks_at_the_face_centroid_from_the_distance(square):
     turned = fs.camera_facing(square, SQUARE, distance=2.0, yaw_deg=30, height_offset=0.5)
     assert math.isclose(turned[2, 3] - eye[2], 0.5, abs_tol=1e-9)
     assert math.isclose(math.degrees(math.acos(-turned[:3, 2] @ face_normal)), 30, abs_tol=15)
+    portrait = fs.camera_facing(square, SQUARE, distance=2.0, roll_deg=90)
+    np.testing.assert_allclose(portrait[:3, 2], forward, atol=1e-12)
+    np.testing.assert_allclose(portrait[:3, 0], [0, 0, -1], atol=1e-12)  # image rows go up
 
 
 def test_an_element_out_of_view_says_where_it_projects(square):
@@ -288,8 +291,6 @@ def test_a_malformed_deviation_names_the_field(tmp_path, text, message):
 
 
 def fv(*argv: str) -> int:
-    if "simulate" not in cli.SUBCOMMANDS:
-        cli.SUBCOMMANDS += ("simulate",)
     return cli.main(list(argv))
 
 

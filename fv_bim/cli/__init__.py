@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import traceback
 import warnings
@@ -19,7 +20,7 @@ from fv_vision.errors import FvError
 __all__ = ["main", "SUBCOMMANDS"]
 
 #: Subcommand modules, in the order ``fv --help`` lists them.
-SUBCOMMANDS = ("demo", "check", "capture", "extract", "register", "points", "targets")
+SUBCOMMANDS = ("demo", "check", "simulate", "capture", "extract", "register", "points", "targets")
 
 EXIT_BAD_INPUT = 2
 
@@ -55,6 +56,10 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # The reader went away (``fv points ... | head``): stop quietly, as Unix tools do.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except KeyboardInterrupt:
         print("error: interrupted.", file=sys.stderr)
         return 130

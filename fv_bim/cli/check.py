@@ -24,7 +24,9 @@ def parse_length(text: str) -> float:
     try:
         return float(value) * factor
     except ValueError:
-        raise FvError(f"--tolerance {text!r}: expected a positive length such as 0.02 or 20mm.") from None
+        raise FvError(
+            f"--tolerance {text!r}: expected a positive length such as 0.02 or 20mm."
+        ) from None
 
 
 def add_parser(subparsers) -> None:
@@ -37,26 +39,47 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument("model", help="the plan, an IFC file (never overwritten)")
     parser.add_argument("capture", help="capture: .npz, .bag, .db3 or a folder of 16-bit PNGs")
-    parser.add_argument("--stakes", metavar="S.csv",
-                        help="surveyed stakes (name,x,y,z); default: the model's IfcAnnotation stakes")
-    parser.add_argument("--stakes-crs", choices=("project", "map"), default="project",
-                        help="the stakes' coordinates: project frame (default) or map (IfcMapConversion)")
-    parser.add_argument("--obs", required=True, metavar="O.csv",
-                        help="where each stake is in the capture (name,u,v or name,x,y,z)")
+    parser.add_argument(
+        "--stakes",
+        metavar="S.csv",
+        help="surveyed stakes (name,x,y,z); default: the model's IfcAnnotation stakes",
+    )
+    parser.add_argument(
+        "--stakes-crs",
+        choices=("project", "map"),
+        default="project",
+        help="the stakes' coordinates: project frame (default) or map (IfcMapConversion)",
+    )
+    parser.add_argument(
+        "--obs",
+        required=True,
+        metavar="O.csv",
+        help="where each stake is in the capture (name,u,v or name,x,y,z)",
+    )
     what = parser.add_mutually_exclusive_group(required=True)
-    what.add_argument("--element", nargs="+", metavar="GUID", help="elements to check (BIM-guided seeding)")
+    what.add_argument(
+        "--element", nargs="+", metavar="GUID", help="elements to check (BIM-guided seeding)"
+    )
     what.add_argument("--seed", nargs="+", metavar="U,V", help="seed pixels on the faces to check")
-    parser.add_argument("--tolerance", default="0.02", metavar="LENGTH",
-                        help="largest allowed Hausdorff distance, metres or with mm/cm (default 0.02)")
-    parser.add_argument("--similarity", action="store_true", help="fit a scale in the registration too")
-    parser.add_argument("--out", required=True, metavar="OUT.ifc", help="the new IFC with the deviations")
+    parser.add_argument(
+        "--tolerance",
+        default="0.02",
+        metavar="LENGTH",
+        help="largest allowed Hausdorff distance, metres or with mm/cm (default 0.02)",
+    )
+    parser.add_argument(
+        "--similarity", action="store_true", help="fit a scale in the registration too"
+    )
+    parser.add_argument(
+        "--out", required=True, metavar="OUT.ifc", help="the new IFC with the deviations"
+    )
     parser.add_argument("--report", metavar="R.json", help="write the JSON report")
     parser.add_argument("--html", metavar="R.html", help="write the HTML report")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from fv_bim.check import check_tolerance
+    from fv_bim.check import check_files, check_tolerance, write_outputs
 
     tolerance = check_tolerance(parse_length(args.tolerance), name="--tolerance")
     seeds = [parse_seed(text) for text in args.seed or ()]
@@ -66,48 +89,22 @@ def run(args: argparse.Namespace) -> int:
         raise FvError("--out, --report and --html must be different files.")
     for path in outputs:
         check_output_path(path, inputs=inputs)
-    model, run_ = check_files(args, tolerance=tolerance, seeds=seeds)
-    write_outputs(model, run_, args, inputs=inputs)
+    model, run_ = check_files(
+        args.model,
+        args.capture,
+        obs_path=args.obs,
+        stakes_path=args.stakes,
+        stakes_crs=args.stakes_crs,
+        elements=args.element or (),
+        seeds=seeds,
+        tolerance=tolerance,
+        similarity=args.similarity,
+    )
+    write_outputs(model, run_, out=args.out, report=args.report, html=args.html, inputs=inputs)
     print(format_run(run_))
     written = ", ".join(outputs)
     print(f"wrote {written}")
     return EXIT_PASSED if run_.passed else EXIT_FAILED
-
-
-def check_files(args: argparse.Namespace, *, tolerance: float, seeds) -> tuple:
-    """Open the inputs, register, and check: (model, run), before anything is written."""
-    from fv_bim.check import check_capture
-    from fv_bim.model import open_model
-    from fv_bim.register import register
-    from fv_bim.stakes import observe, read_observations, read_stakes, stakes_from_model
-    from fv_vision.camera import sensor_for_device
-    from fv_vision.capture import load_capture
-    from fv_vision.filters import filter_capture
-
-    model = open_model(args.model)
-    capture = load_capture(args.capture)
-    if args.stakes:
-        stakes = read_stakes(args.stakes, crs=args.stakes_crs, model=model)
-    else:
-        stakes = stakes_from_model(model)
-    depth = filter_capture(capture)
-    sensor = sensor_for_device(capture.device)
-    observed = observe(read_observations(args.obs), depth, capture.intrinsics, sensor=sensor)
-    registration = register(observed, stakes, similarity=args.similarity)
-    run = check_capture(model, capture, registration, elements=args.element or (), seeds=seeds,
-                        tolerance=tolerance, depth=depth)
-    return model, run
-
-
-def write_outputs(model, run, args: argparse.Namespace, *, inputs: tuple) -> None:
-    from fv_bim.report import write_report_html, write_report_json
-    from fv_bim.writeback import write_deviations
-
-    write_deviations(model, run.elements, args.out, inputs=inputs)
-    if args.report:
-        write_report_json(run, args.report, inputs=inputs)
-    if args.html:
-        write_report_html(run, args.html, inputs=inputs)
 
 
 def format_run(run) -> str:
@@ -127,10 +124,15 @@ def format_run(run) -> str:
             label = f"{indent}{check.ifc_class} {check.name or check.global_id}"[:44]
             offset = " ".join(f"{1000 * c:6.1f}" for c in d.offset)
             verdict = "yes" if d.within_tolerance else "NO"
-            lines.append(f"{label:<44} {1000 * d.hausdorff:9.1f} {1000 * d.mean:6.1f} "
-                         f"{1000 * d.rms:6.1f} {offset:>22}  {verdict}")
+            lines.append(
+                f"{label:<44} {1000 * d.hausdorff:9.1f} {1000 * d.mean:6.1f} "
+                f"{1000 * d.rms:6.1f} {offset:>22}  {verdict}"
+            )
     failed = [c for c in run.all_checks if not c.deviation.within_tolerance]
     lines.append("")
-    lines.append("PASS: every checked element is within tolerance" if not failed else
-                 f"FAIL: {len(failed)} of {len(run.all_checks)} checked elements exceed {tol_mm:g} mm")
+    lines.append(
+        "PASS: every checked element is within tolerance"
+        if not failed
+        else f"FAIL: {len(failed)} of {len(run.all_checks)} checked elements exceed {tol_mm:g} mm"
+    )
     return "\n".join(lines)

@@ -17,7 +17,9 @@ def parse_seed(text: str) -> tuple[int, int]:
     try:
         u, v = (int(round(float(p))) for p in parts)
     except ValueError:
-        raise FvError(f"--seed {text!r}: expected two pixel coordinates U,V such as 424,120.") from None
+        raise FvError(
+            f"--seed {text!r}: expected two pixel coordinates U,V such as 424,120."
+        ) from None
     return u, v
 
 
@@ -29,10 +31,17 @@ def add_parser(subparsers) -> None:
         "(corners in mm, camera frame).",
     )
     parser.add_argument("capture", help="capture: .npz, .bag, .db3 or a folder of 16-bit PNGs")
-    parser.add_argument("--seed", required=True, type=str, metavar="U,V",
-                        help="seed pixel on the frame face: column,row")
+    parser.add_argument(
+        "--seed",
+        required=True,
+        type=str,
+        metavar="U,V",
+        help="seed pixel on the frame face: column,row",
+    )
     parser.add_argument("--json", metavar="OUT", help="write the outline JSON here")
-    parser.add_argument("--overlay", metavar="OUT.png", help="draw region and outline over the depth")
+    parser.add_argument(
+        "--overlay", metavar="OUT.png", help="draw region and outline over the depth"
+    )
     parser.set_defaults(func=run)
 
 
@@ -48,8 +57,12 @@ def run(args: argparse.Namespace) -> int:
         write_json(args.json, result.outline.to_json(), inputs=(args.capture,))
     if args.overlay:
         outline = result.outline
-        image = render_overlay(result.depth, region_mask=result.region.mask,
-                               polygons=[outline.outer_px, *outline.holes_px], seed=outline.seed)
+        image = render_overlay(
+            result.depth,
+            region_mask=result.region.mask,
+            polygons=[outline.outer_px, *outline.holes_px],
+            seed=outline.seed,
+        )
         write_png(args.overlay, image, inputs=(args.capture,))
     return 0
 
@@ -64,10 +77,13 @@ def format_extraction(source: str, frames: int, result: Extraction) -> str:
         f"d {1000 * o.d:.1f} mm, fit rms {1000 * o.rms:.2f} mm, {o.pixels} pixels",
     ]
     loops = [("outer", o.outer, o.outer_px)] + [
-        (f"hole {i + 1}", hole, px) for i, (hole, px) in enumerate(zip(o.holes, o.holes_px, strict=True))
+        (f"hole {i + 1}", hole, px)
+        for i, (hole, px) in enumerate(zip(o.holes, o.holes_px, strict=True))
     ]
     for name, loop, px in loops:
         lines.append(f"{name}: {len(loop)} corners (mm, camera frame; pixel)")
         for k, ((x, y, z), (u, v)) in enumerate(zip(loop, px, strict=True)):
-            lines.append(f"  {k + 1:2d} {1000 * x:9.1f} {1000 * y:9.1f} {1000 * z:9.1f}   ({u:7.2f}, {v:7.2f})")
+            lines.append(
+                f"  {k + 1:2d} {1000 * x:9.1f} {1000 * y:9.1f} {1000 * z:9.1f}   ({u:7.2f}, {v:7.2f})"
+            )
     return "\n".join(lines)

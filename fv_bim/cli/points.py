@@ -30,6 +30,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--element",
         nargs="+",
+        action="extend",
         metavar="GUID",
         default=None,
         help="only these elements (GlobalIds); one without a body is an error",

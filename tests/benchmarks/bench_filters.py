@@ -15,7 +15,8 @@ Variants: one raw frame; our temporal filter; our temporal then our spatial filt
 temporal then librealsense's ``rs.spatial_filter`` (defaults) on a software-device frame;
 librealsense's ``rs.temporal_filter`` then ``rs.spatial_filter`` over the 30 frames. Then the
 median times of temporal_filter (30 x 848 x 480), spatial_filter and grow_plane on this
-machine. Prints a table and writes ``tests/benchmarks/results/filters.json``.
+machine (wall and CPU time: the machine is shared). Prints a table and writes
+``tests/benchmarks/results/filters.json``.
 
 Run: ``python tests/benchmarks/bench_filters.py`` (about a minute on two cores).
 """
@@ -179,16 +180,21 @@ def timings(repeats: int = 7) -> dict:
     capture, cam = shot.capture, shot.capture.intrinsics
     temporal = temporal_filter(capture.depth, capture.depth_scale, fx=cam.fx)
     depth = spatial_filter(temporal, cam)
-    front = np.argwhere(shot.front_mask)
-    seed = tuple(int(c) for c in front[len(front) // 7][::-1])
+    top_middle = shot.truth_outer[2:4].mean(axis=0) + shot.pose[:3, :3] @ [0, -0.0445, 0]
+    seed = tuple(int(round(c)) for c in cam.project(top_middle))
 
-    def median_ms(call) -> float:
-        times = []
+    def median_ms(call) -> dict:
+        # Wall time, and this thread's CPU time (less hurt by other jobs on a shared machine).
+        wall, cpu = [], []
         for _ in range(repeats):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.thread_time()
             call()
-            times.append(time.perf_counter() - start)
-        return round(1000 * statistics.median(times), 1)
+            wall.append(time.perf_counter() - start)
+            cpu.append(time.thread_time() - start_cpu)
+        return {
+            "wall": round(1000 * statistics.median(wall), 1),
+            "cpu": round(1000 * statistics.median(cpu), 1),
+        }
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FvWarning)
@@ -218,7 +224,7 @@ def print_table(rows: list[dict], timing: dict) -> None:
         )
     print("\n(mm; plane d = offset error of a plane fitted to the face; angle in degrees)")
     for name, ms in timing.items():
-        print(f"{name:<32}{ms:>8.1f} ms (median)")
+        print(f"{name:<32}{ms['wall']:>8.1f} ms wall, {ms['cpu']:>7.1f} ms CPU (medians)")
 
 
 if __name__ == "__main__":

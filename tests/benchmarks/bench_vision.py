@@ -58,20 +58,29 @@ def accuracy(trials: int) -> list[dict]:
         for distance, yaw, limit in CONDITIONS:
             hausdorffs, means, corners = [], [], []
             for trial in range(trials):
-                scene = sim.simulate_capture(shape, sim.pose_facing(distance, yaw_deg=yaw), seed=trial)
+                scene = sim.simulate_capture(
+                    shape, sim.pose_facing(distance, yaw_deg=yaw), seed=trial
+                )
                 outline = extract_frame(scene.capture, seed_pixel(scene, shape)).outline
                 measured = np.vstack([outline.outer, *outline.holes])
                 truth = truth_vertices(scene)
                 hausdorffs.append(1000 * hausdorff(measured, truth))
                 means.append(1000 * mean_vertex_error(measured, truth))
                 corners.append(len(measured) == len(truth))
-            rows.append({
-                "frame": name, "distance_m": distance, "yaw_deg": yaw, "trials": trials,
-                "hausdorff_mm_median": statistics.median(hausdorffs),
-                "hausdorff_mm_max": max(hausdorffs), "mean_error_mm_median": statistics.median(means),
-                "corner_count_right": sum(corners), "limit_mm": limit,
-                "paper_1m_mm": PAPER_1M[name] if distance == 1.0 else None,
-            })
+            rows.append(
+                {
+                    "frame": name,
+                    "distance_m": distance,
+                    "yaw_deg": yaw,
+                    "trials": trials,
+                    "hausdorff_mm_median": statistics.median(hausdorffs),
+                    "hausdorff_mm_max": max(hausdorffs),
+                    "mean_error_mm_median": statistics.median(means),
+                    "corner_count_right": sum(corners),
+                    "limit_mm": limit,
+                    "paper_1m_mm": PAPER_1M[name] if distance == 1.0 else None,
+                }
+            )
     return rows
 
 
@@ -99,7 +108,9 @@ def speed(repeats: int) -> list[dict]:
         row = {
             "frame": name,
             "grow_outline_ms": _median_ms(grow_and_outline, repeats),
-            "capture_ms": _median_ms(lambda c=capture, s=seed: extract_frame(c, s), max(3, repeats // 5)),
+            "capture_ms": _median_ms(
+                lambda c=capture, s=seed: extract_frame(c, s), max(3, repeats // 5)
+            ),
             "frames": capture.frames,
             "size": f"{intrinsics.width}x{intrinsics.height}",
         }
@@ -135,23 +146,33 @@ def main() -> None:
     machine = {"machine": platform.machine(), "python": platform.python_version(), "cores": 2}
 
     rows = accuracy(args.trials)
-    print(f"{'frame':<10} {'dist m':>6} {'yaw':>5} {'Hausdorff mm med/max':>22} {'mean mm':>8} "
-          f"{'limit':>6} {'paper':>6} {'corners ok':>10}")
+    print(
+        f"{'frame':<10} {'dist m':>6} {'yaw':>5} {'Hausdorff mm med/max':>22} {'mean mm':>8} "
+        f"{'limit':>6} {'paper':>6} {'corners ok':>10}"
+    )
     for r in rows:
         paper = f"{r['paper_1m_mm']:.1f}" if r["paper_1m_mm"] else "—"
-        print(f"{r['frame']:<10} {r['distance_m']:6.1f} {r['yaw_deg']:5.0f} "
-              f"{r['hausdorff_mm_median']:10.1f} / {r['hausdorff_mm_max']:6.1f}    "
-              f"{r['mean_error_mm_median']:8.1f} {r['limit_mm']:6.0f} {paper:>6} "
-              f"{r['corner_count_right']:>5}/{r['trials']}")
-    (out / "vision_accuracy.json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=2))
+        print(
+            f"{r['frame']:<10} {r['distance_m']:6.1f} {r['yaw_deg']:5.0f} "
+            f"{r['hausdorff_mm_median']:10.1f} / {r['hausdorff_mm_max']:6.1f}    "
+            f"{r['mean_error_mm_median']:8.1f} {r['limit_mm']:6.0f} {paper:>6} "
+            f"{r['corner_count_right']:>5}/{r['trials']}"
+        )
+    (out / "vision_accuracy.json").write_text(
+        json.dumps({"machine": machine, "rows": rows}, indent=2)
+    )
 
     rows = speed(args.repeats)
-    print(f"\n{'frame':<10} {'grow+outline ms':>16} {'30-frame capture ms':>20} {'Open3D RANSAC ms':>17} {'ratio':>6}")
+    print(
+        f"\n{'frame':<10} {'grow+outline ms':>16} {'30-frame capture ms':>20} {'Open3D RANSAC ms':>17} {'ratio':>6}"
+    )
     for r in rows:
         o3d_ms = r["open3d_ms"]
         ratio = f"{o3d_ms / r['grow_outline_ms']:.1f}x" if o3d_ms else "—"
         o3d_text = f"{o3d_ms:.1f}" if o3d_ms else "not installed"
-        print(f"{r['frame']:<10} {r['grow_outline_ms']:16.1f} {r['capture_ms']:20.1f} {o3d_text:>17} {ratio:>6}")
+        print(
+            f"{r['frame']:<10} {r['grow_outline_ms']:16.1f} {r['capture_ms']:20.1f} {o3d_text:>17} {ratio:>6}"
+        )
     (out / "vision_speed.json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=2))
 
 
