@@ -40,7 +40,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--element", nargs="+", required=True, metavar="GUID", help="elements to check")
     p.add_argument("--tolerance", default="0.02", metavar="LENGTH", help="metres, or with mm/cm")
     p.add_argument("--similarity", action="store_true", help="fit a scale in the registration too")
-    p.add_argument("--out", required=True, metavar="OUT.ifc", help="the new IFC with the deviations")
+    p.add_argument(
+        "--out", required=True, metavar="OUT.ifc", help="the new IFC with the deviations"
+    )
     p.add_argument("--report", metavar="R.json", help="write the JSON report")
     p.add_argument("--html", metavar="R.html", help="write the HTML report")
     p.add_argument("--blend", metavar="OUT.blend", help="save the coloured scene")
@@ -60,7 +62,7 @@ def script_args(argv: list[str]) -> list[str]:
         >>> script_args(["batch.py", "m.ifc"])
         ['m.ifc']
     """
-    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+    return argv[argv.index("--") + 1 :] if "--" in argv else argv[1:]
 
 
 def main(argv: list[str]) -> int:
@@ -89,19 +91,33 @@ def check(args: argparse.Namespace) -> int:
     addon = _addon()
     tolerance = check_tolerance(parse_length(args.tolerance), name="--tolerance")
     inputs = tuple(p for p in (args.model, args.capture, args.stakes, args.obs) if p)
-    outputs = [p for p in (args.out, args.report, args.html, args.blend, args.render, args.overview) if p]
+    outputs = [
+        p for p in (args.out, args.report, args.html, args.blend, args.render, args.overview) if p
+    ]
     if len({Path(p).resolve() for p in outputs}) < len(outputs):
-        raise FvError("--out, --report, --html, --blend, --render and --overview must be different files.")
-    for option, path, suffix in (("--blend", args.blend, ".blend"), ("--render", args.render, ".png"),
-                                 ("--overview", args.overview, ".png")):
+        raise FvError(
+            "--out, --report, --html, --blend, --render and --overview must be different files."
+        )
+    for option, path, suffix in (
+        ("--blend", args.blend, ".blend"),
+        ("--render", args.render, ".png"),
+        ("--overview", args.overview, ".png"),
+    ):
         if path and Path(path).suffix.lower() != suffix:
             raise FvError(f"{option} {path}: expected a {suffix} file.")
     for path in outputs:
         check_output_path(path, inputs=inputs)
 
-    model, run = check_files(args.model, args.capture, obs_path=args.obs, stakes_path=args.stakes,
-                             stakes_crs=args.stakes_crs, elements=args.element, tolerance=tolerance,
-                             similarity=args.similarity)
+    model, run = check_files(
+        args.model,
+        args.capture,
+        obs_path=args.obs,
+        stakes_path=args.stakes,
+        stakes_crs=args.stakes_crs,
+        elements=args.element,
+        tolerance=tolerance,
+        similarity=args.similarity,
+    )
     write_outputs(model, run, out=args.out, report=args.report, html=args.html, inputs=inputs)
     print(format_run(run))
     if args.blend or args.render or args.overview:
@@ -122,11 +138,18 @@ def _scene(bpy, addon, model, run, args, inputs) -> None:
     session = tool.session(scene)
     session.use_model(model)
     session.capture, session.depth, session.registration, session.run = (
-        capture, run.depth, run.registration, run)
+        capture,
+        run.depth,
+        run.registration,
+        run,
+    )
     transform = tool.origin_transform(core.scene_origin(model))
     props.set_transform(transform)
     props.model_path, props.model_label = str(Path(args.model).resolve()), model.path.name
-    props.capture_path, props.obs_path = str(Path(args.capture).resolve()), str(Path(args.obs).resolve())
+    props.capture_path, props.obs_path = (
+        str(Path(args.capture).resolve()),
+        str(Path(args.obs).resolve()),
+    )
     props.stakes_path = str(Path(args.stakes).resolve()) if args.stakes else ""
     props.capture_frames = capture.depth.shape[0]
     props.capture_height, props.capture_width = capture.intrinsics.shape
@@ -135,13 +158,21 @@ def _scene(bpy, addon, model, run, args, inputs) -> None:
     tool.build_plan(scene, model, transform)
     shown = operators.show_check(scene, session)
     if args.render:
-        tool.render(scene, shown["camera"], args.render, engine=args.engine, width=args.width,
-                    inputs=inputs)
+        tool.render(
+            scene, shown["camera"], args.render, engine=args.engine, width=args.width, inputs=inputs
+        )
     if args.overview:
-        camera = tool.overview_camera(scene, list(operators.plan_objects().values()),
-                                      toward=shown["camera"].matrix_world.translation)
+        width, height = shown["camera"]["resolution"]
+        camera = tool.overview_camera(
+            scene,
+            list(operators.plan_objects().values()),
+            toward=shown["camera"].matrix_world.translation,
+            aspect=height / width,
+        )
         camera["resolution"] = shown["camera"]["resolution"]
-        tool.render(scene, camera, args.overview, engine=args.engine, width=args.width, inputs=inputs)
+        tool.render(
+            scene, camera, args.overview, engine=args.engine, width=args.width, inputs=inputs
+        )
     if args.blend:
         scene.camera = shown["camera"]
         tool.save_blend(args.blend, inputs=inputs)

@@ -73,7 +73,7 @@ FAR = 1000.0
 
 
 def deviation_state(hausdorff: float, tolerance: float) -> str:
-    """"within" (≤ tolerance), "amber" (≤ 2 × tolerance) or "beyond"; metres.
+    """ "within" (≤ tolerance), "amber" (≤ 2 × tolerance) or "beyond"; metres.
 
     Example:
         >>> [deviation_state(h, 0.02) for h in (0.02, 0.03, 0.041)]
@@ -95,7 +95,9 @@ def element_states(model, run) -> dict[str, str]:
     """
     import ifcopenshell.util.element
 
-    own = {c.global_id: deviation_state(c.deviation.hausdorff, run.tolerance) for c in run.all_checks}
+    own = {
+        c.global_id: deviation_state(c.deviation.hausdorff, run.tolerance) for c in run.all_checks
+    }
     states = {}
     for product in model.file.by_type("IfcProduct"):
         state, element = own.get(product.GlobalId), product
@@ -205,8 +207,9 @@ def model_from_file(ifc_file, path: str | os.PathLike):
     unit = ifcopenshell.util.unit.get_project_unit(ifc_file, "LENGTHUNIT")
     name = ifcopenshell.util.unit.get_full_unit_name(unit) if unit is not None else "METRE"
     scale = ifcopenshell.util.unit.calculate_unit_scale(ifc_file)
-    return Model(file=ifc_file, path=Path(path), schema=ifc_file.schema, unit_scale=scale,
-                 unit_name=name)
+    return Model(
+        file=ifc_file, path=Path(path), schema=ifc_file.schema, unit_scale=scale, unit_name=name
+    )
 
 
 @dataclasses.dataclass
@@ -248,8 +251,14 @@ class Session:
         self.registration = self.run = None
         return capture
 
-    def register(self, stakes: str | os.PathLike | None, observations: str | os.PathLike, *,
-                 crs: str = "project", similarity: bool = False):
+    def register(
+        self,
+        stakes: str | os.PathLike | None,
+        observations: str | os.PathLike,
+        *,
+        crs: str = "project",
+        similarity: bool = False,
+    ):
         """Register with surveyed ``stakes`` (a CSV; None: the model's IfcAnnotation stakes)."""
         from fv_bim.register import register
         from fv_bim.stakes import observe, read_observations, read_stakes, stakes_from_model
@@ -261,8 +270,9 @@ class Session:
         else:
             surveyed = stakes_from_model(self.model)
         sensor = sensor_for_device(self.capture.device)
-        observed = observe(read_observations(observations), self.depth, self.capture.intrinsics,
-                           sensor=sensor)
+        observed = observe(
+            read_observations(observations), self.depth, self.capture.intrinsics, sensor=sensor
+        )
         self.registration = register(observed, surveyed, similarity=similarity)
         self.run = None
         return self.registration
@@ -271,8 +281,14 @@ class Session:
         from fv_bim.check import check_capture
 
         self._need("model", "capture", "registration")
-        self.run = check_capture(self.model, self.capture, self.registration,
-                                 elements=list(elements), tolerance=tolerance, depth=self.depth)
+        self.run = check_capture(
+            self.model,
+            self.capture,
+            self.registration,
+            elements=list(elements),
+            tolerance=tolerance,
+            depth=self.depth,
+        )
         self.annotated = False
         return self.run
 
@@ -309,13 +325,18 @@ class Session:
         from fv_bim.targets import target_points
 
         self._need("model")
-        self.targets = [target_points(self.model, self.model.by_guid(g), spacing=spacing)
-                        for g in elements]
+        self.targets = [
+            target_points(self.model, self.model.by_guid(g), spacing=spacing) for g in elements
+        ]
         return self.targets
 
     def _need(self, *steps: str) -> None:
-        missing = {"model": "open the model", "capture": "load the capture",
-                   "registration": "register the capture with the stakes", "run": "run Check"}
+        missing = {
+            "model": "open the model",
+            "capture": "load the capture",
+            "registration": "register the capture with the stakes",
+            "run": "run Check",
+        }
         for step in steps:
             if getattr(self, step) is None:
                 from fv_bim.errors import FvError

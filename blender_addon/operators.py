@@ -32,7 +32,7 @@ def _attempt(operator, action) -> set:
     except FvError as error:
         operator.report({"ERROR"}, str(error))
         return {"CANCELLED"}
-    except Exception as error:  # noqa: BLE001 — a failure must reach the user, not the console only
+    except Exception as error:  # a failure must reach the user, not the console only
         operator.report({"ERROR"}, f"{operator.bl_label} failed: {type(error).__name__}: {error}")
         return {"CANCELLED"}
     if message:
@@ -76,8 +76,12 @@ class FV_OT_open_model(bpy.types.Operator):
     def poll(cls, context):
         if tool.bonsai_tool() is not None:
             return True
-        return _why_not(cls, None if _props(context).model_path else
-                        "Set the model's IFC path first, or load a project in Bonsai.")
+        return _why_not(
+            cls,
+            None
+            if _props(context).model_path
+            else "Set the model's IFC path first, or load a project in Bonsai.",
+        )
 
     def execute(self, context):
         props, sess = _props(context), _session(context)
@@ -100,8 +104,10 @@ class FV_OT_open_model(bpy.types.Operator):
             props.registered = False
             props.residuals.clear()
             origin = -props.transform()[:3, 3]
-            return (f"{props.model_label}: {model.schema}, {model.unit_name.lower()}, "
-                    f"{found} objects; scene origin at project {origin.round(3).tolist()} m.")
+            return (
+                f"{props.model_label}: {model.schema}, {model.unit_name.lower()}, "
+                f"{found} objects; scene origin at project {origin.round(3).tolist()} m."
+            )
 
         return _attempt(self, action)
 
@@ -114,7 +120,9 @@ class FV_OT_load_capture(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _why_not(cls, None if _props(context).capture_path else "Set the capture path first.")
+        return _why_not(
+            cls, None if _props(context).capture_path else "Set the capture path first."
+        )
 
     def execute(self, context):
         props = _props(context)
@@ -140,17 +148,24 @@ class FV_OT_register(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         sess, props = _session(context), _props(context)
-        reason = ("Open the model first." if sess.model is None else
-                  "Load the capture first." if sess.capture is None else
-                  "Set the observations CSV first." if not props.obs_path else None)
+        reason = (
+            "Open the model first."
+            if sess.model is None
+            else "Load the capture first."
+            if sess.capture is None
+            else "Set the observations CSV first."
+            if not props.obs_path
+            else None
+        )
         return _why_not(cls, reason)
 
     def execute(self, context):
         props = _props(context)
 
         def action():
-            reg = _session(context).register(_path(props.stakes_path) or None,
-                                             _path(props.obs_path), crs=props.stakes_crs)
+            reg = _session(context).register(
+                _path(props.stakes_path) or None, _path(props.obs_path), crs=props.stakes_crs
+            )
             props.registered, props.registration_rms = True, reg.rms
             props.residuals.clear()
             for name, residual in reg.residuals.items():
@@ -188,10 +203,15 @@ class FV_OT_check(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         sess = _session(context)
-        reason = ("Open the model first." if sess.model is None else
-                  "Register the capture first." if sess.registration is None else
-                  "Choose an element: a GlobalId, or select its object." if not selected_elements(context)
-                  else None)
+        reason = (
+            "Open the model first."
+            if sess.model is None
+            else "Register the capture first."
+            if sess.registration is None
+            else "Choose an element: a GlobalId, or select its object."
+            if not selected_elements(context)
+            else None
+        )
         return _why_not(cls, reason)
 
     def execute(self, context):
@@ -201,8 +221,11 @@ class FV_OT_check(bpy.types.Operator):
             run = sess.check(selected_elements(context), tolerance=props.tolerance_m())
             show_check(context.scene, sess)
             failed = sum(not c.deviation.within_tolerance for c in run.all_checks)
-            return (f"{len(run.all_checks)} checked, all within tolerance." if not failed else
-                    f"{failed} of {len(run.all_checks)} checked elements exceed the tolerance.")
+            return (
+                f"{len(run.all_checks)} checked, all within tolerance."
+                if not failed
+                else f"{failed} of {len(run.all_checks)} checked elements exceed the tolerance."
+            )
 
         return _attempt(self, action)
 
@@ -234,7 +257,9 @@ def show_check(scene, sess: core.Session, *, plane: bool = True) -> dict:
 def plan_objects() -> dict:
     """GlobalId → the plan objects the add-on built."""
     plan = bpy.data.collections.get(tool.PLAN)
-    return {obj[tool.GUID_KEY]: obj for obj in (plan.objects if plan else ()) if tool.GUID_KEY in obj}
+    return {
+        obj[tool.GUID_KEY]: obj for obj in (plan.objects if plan else ()) if tool.GUID_KEY in obj
+    }
 
 
 def _reset_results(props) -> None:
@@ -271,13 +296,17 @@ class FV_OT_save_ifc(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        return _why_not(cls, None if _session(context).model is not None else "Open the model first.")
+        return _why_not(
+            cls, None if _session(context).model is not None else "Open the model first."
+        )
 
     def execute(self, context):
         props = _props(context)
 
         def action():
-            inputs = tuple(_path(p) for p in (props.capture_path, props.stakes_path, props.obs_path) if p)
+            inputs = tuple(
+                _path(p) for p in (props.capture_path, props.stakes_path, props.obs_path) if p
+            )
             out = _session(context).save_ifc(self.filepath, inputs=inputs)
             return f"saved {out}."
 
@@ -292,8 +321,13 @@ class FV_OT_show_points(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        reason = ("Open the model first." if _session(context).model is None else
-                  "Select elements or type a GlobalId." if not selected_elements(context) else None)
+        reason = (
+            "Open the model first."
+            if _session(context).model is None
+            else "Select elements or type a GlobalId."
+            if not selected_elements(context)
+            else None
+        )
         return _why_not(cls, reason)
 
     def execute(self, context):
@@ -307,12 +341,22 @@ class FV_OT_show_points(bpy.types.Operator):
             for element in traced:
                 for index, chain in enumerate(element.traces):
                     row = props.points.add()
-                    row.kind, row.element, row.member, row.index = "DREAD", element.global_id, element.name or "", index
+                    row.kind, row.element, row.member, row.index = (
+                        "DREAD",
+                        element.global_id,
+                        element.name or "",
+                        index,
+                    )
                     row.name = f"{element.name or element.global_id} #{index}"
                     row.trace = " < ".join(f"#{step} {kind}" for step, kind in chain)
             points = [e.points for e in traced]
-            tool.point_object("FV D-READ points", core.to_scene(props.transform(), _stack(points)), target,
-                              colour=tool.DREAD_COLOUR, radius=0.008)
+            tool.point_object(
+                "FV D-READ points",
+                core.to_scene(props.transform(), _stack(points)),
+                target,
+                colour=tool.DREAD_COLOUR,
+                radius=0.008,
+            )
             return f"{sum(len(p) for p in points)} D-READ points of {len(traced)} elements."
 
         return _attempt(self, action)
@@ -326,26 +370,43 @@ class FV_OT_show_targets(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        reason = ("Open the model first." if _session(context).model is None else
-                  "Select frames or type a GlobalId." if not selected_elements(context) else None)
+        reason = (
+            "Open the model first."
+            if _session(context).model is None
+            else "Select frames or type a GlobalId."
+            if not selected_elements(context)
+            else None
+        )
         return _why_not(cls, reason)
 
     def execute(self, context):
         props, sess = _props(context), _session(context)
 
         def action():
-            found = sess.target_points(selected_elements(context), spacing=float(f"{props.spacing:.6g}"))
+            found = sess.target_points(
+                selected_elements(context), spacing=float(f"{props.spacing:.6g}")
+            )
             _clear_points(props, "TARGET")
             target = tool.collection(context.scene, tool.POINTS)
             _remove_named(target, "FV targets")
             for targets in found:
                 for point in targets.points:
                     row = props.points.add()
-                    row.kind, row.element, row.member, row.index = "TARGET", targets.element, point.name or point.member, point.index
+                    row.kind, row.element, row.member, row.index = (
+                        "TARGET",
+                        targets.element,
+                        point.name or point.member,
+                        point.index,
+                    )
                     row.name = f"{point.name or point.member} #{point.index}"
             positions = _stack([t.positions for t in found])
-            tool.point_object("FV targets", core.to_scene(props.transform(), positions), target,
-                              colour=tool.TARGET_COLOUR, radius=0.012)
+            tool.point_object(
+                "FV targets",
+                core.to_scene(props.transform(), positions),
+                target,
+                colour=tool.TARGET_COLOUR,
+                radius=0.012,
+            )
             return f"{len(positions)} target points."
 
         return _attempt(self, action)
@@ -372,7 +433,11 @@ class FV_OT_export_points(bpy.types.Operator, ExportHelper):
             if self.filepath.lower().endswith(".csv"):
                 write_text(self.filepath, points_csv(sess.traced), inputs=(sess.model.path,))
             else:
-                write_json(self.filepath, points_json(sess.model, sess.traced, []), inputs=(sess.model.path,))
+                write_json(
+                    self.filepath,
+                    points_json(sess.model, sess.traced, []),
+                    inputs=(sess.model.path,),
+                )
             return f"wrote {self.filepath}."
 
         return _attempt(self, action)
@@ -401,13 +466,17 @@ class FV_OT_export_targets(bpy.types.Operator, ExportHelper):
                 rows = ["element,member,name,face,index,x,y,z"] + [
                     f"{t.element},{p.member},{p.name or ''},{p.face},{p.index},"
                     + ",".join(repr(c) for c in p.position.tolist())
-                    for t in sess.targets for p in t.points
+                    for t in sess.targets
+                    for p in t.points
                 ]
                 write_text(self.filepath, "\n".join(rows) + "\n", inputs=(sess.model.path,))
             else:
                 payload = [targets_json(t, file=file) for t in sess.targets]
-                write_json(self.filepath, payload[0] if len(payload) == 1 else payload,
-                           inputs=(sess.model.path,))
+                write_json(
+                    self.filepath,
+                    payload[0] if len(payload) == 1 else payload,
+                    inputs=(sess.model.path,),
+                )
             return f"wrote {self.filepath}."
 
         return _attempt(self, action)
@@ -422,13 +491,19 @@ def _with_parts(model, global_ids: list[str]) -> list[str]:
     chosen = []
     for global_id in global_ids:
         element = model.by_guid(global_id)
-        parts = [] if body_representation(element) else ifcopenshell.util.element.get_decomposition(element)
+        parts = (
+            []
+            if body_representation(element)
+            else ifcopenshell.util.element.get_decomposition(element)
+        )
         chosen += [p.GlobalId for p in parts if body_representation(p)] or [global_id]
     return list(dict.fromkeys(chosen))
 
 
 def _stack(arrays) -> np.ndarray:
-    return np.vstack([np.asarray(a, np.float64).reshape(-1, 3) for a in arrays] or [np.zeros((0, 3))])
+    return np.vstack(
+        [np.asarray(a, np.float64).reshape(-1, 3) for a in arrays] or [np.zeros((0, 3))]
+    )
 
 
 def _clear_points(props, kind: str) -> None:
@@ -439,7 +514,11 @@ def _clear_points(props, kind: str) -> None:
 
 def _remove_named(target, name: str) -> None:
     for obj in list(target.objects):
-        if obj.name == name or obj.name.startswith(f"{name} marker") or obj.name.startswith(f"{name}."):
+        if (
+            obj.name == name
+            or obj.name.startswith(f"{name} marker")
+            or obj.name.startswith(f"{name}.")
+        ):
             bpy.data.objects.remove(obj, do_unlink=True)
 
 

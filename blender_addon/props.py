@@ -38,7 +38,9 @@ class FV_Result(bpy.types.PropertyGroup):
 
 
 class FV_Point(bpy.types.PropertyGroup):
-    kind: EnumProperty(items=(("DREAD", "D-READ", "planned point"), ("TARGET", "Target", "robot target")))
+    kind: EnumProperty(
+        items=(("DREAD", "D-READ", "planned point"), ("TARGET", "Target", "robot target"))
+    )
     element: StringProperty(name="Element")
     member: StringProperty(name="Member")
     index: IntProperty(name="Index")
@@ -46,41 +48,72 @@ class FV_Point(bpy.types.PropertyGroup):
 
 
 class FV_SceneProps(bpy.types.PropertyGroup):
-    model_path: StringProperty(name="Model", subtype="FILE_PATH", description="the plan, an IFC file")
+    model_path: StringProperty(
+        name="Model", subtype="FILE_PATH", description="the plan, an IFC file"
+    )
     model_label: StringProperty(name="Loaded model")
     bonsai: BoolProperty(name="Bonsai project", description="the model is Bonsai's open project")
-    capture_path: StringProperty(name="Capture", subtype="FILE_PATH",
-                                 description=".npz, .bag, .db3 or a folder of 16-bit PNGs")
+    capture_path: StringProperty(
+        name="Capture",
+        subtype="FILE_PATH",
+        description=".npz, .bag, .db3 or a folder of 16-bit PNGs",
+    )
     capture_frames: IntProperty(name="Frames")
     capture_width: IntProperty(name="Width")
     capture_height: IntProperty(name="Height")
-    stakes_path: StringProperty(name="Stakes", subtype="FILE_PATH",
-                                description="surveyed stakes CSV (empty: the model's IfcAnnotation stakes)")
-    stakes_crs: EnumProperty(name="Stakes in", items=(("project", "Project", "project frame"),
-                                                      ("map", "Map", "map coordinates (IfcMapConversion)")))
-    obs_path: StringProperty(name="Observations", subtype="FILE_PATH",
-                             description="where each stake is in the capture (name,u,v or name,x,y,z)")
+    stakes_path: StringProperty(
+        name="Stakes",
+        subtype="FILE_PATH",
+        description="surveyed stakes CSV (empty: the model's IfcAnnotation stakes)",
+    )
+    stakes_crs: EnumProperty(
+        name="Stakes in",
+        items=(
+            ("project", "Project", "project frame"),
+            ("map", "Map", "map coordinates (IfcMapConversion)"),
+        ),
+    )
+    obs_path: StringProperty(
+        name="Observations",
+        subtype="FILE_PATH",
+        description="where each stake is in the capture (name,u,v or name,x,y,z)",
+    )
     registered: BoolProperty(name="Registered")
     registration_rms: FloatProperty(name="Registration RMS", unit="LENGTH", precision=4)
     residuals: CollectionProperty(type=FV_StakeResidual)
     residual_index: IntProperty()
-    element_guid: StringProperty(name="Element", description="GlobalId of the element to check "
-                                 "(empty: the active object's IFC element)")
-    tolerance: FloatProperty(name="Tolerance", default=0.02, min=1e-4, max=1.0, unit="LENGTH",
-                             precision=3, description="largest allowed Hausdorff distance")
+    element_guid: StringProperty(
+        name="Element",
+        description="GlobalId of the element to check (empty: the active object's IFC element)",
+    )
+    tolerance: FloatProperty(
+        name="Tolerance",
+        default=0.02,
+        min=1e-4,
+        max=1.0,
+        unit="LENGTH",
+        precision=3,
+        description="largest allowed Hausdorff distance",
+    )
     results: CollectionProperty(type=FV_Result)
     result_index: IntProperty()
     checked_tolerance: FloatProperty(name="Checked with", unit="LENGTH", precision=3)
     annotated: BoolProperty(name="Deviation written")
     points: CollectionProperty(type=FV_Point)
     point_index: IntProperty()
-    spacing: FloatProperty(name="Target spacing", default=0.15, min=0.01, unit="LENGTH", precision=3)
+    spacing: FloatProperty(
+        name="Target spacing", default=0.15, min=0.01, unit="LENGTH", precision=3
+    )
     export_format: EnumProperty(name="Format", items=(("CSV", "CSV", ""), ("JSON", "JSON", "")))
     scene_transform: StringProperty(name="Project to scene", description="(4, 4) JSON, metres")
 
     def transform(self) -> np.ndarray:
         """(4, 4) float64 project → scene (identity until a model is loaded)."""
-        return np.array(json.loads(self.scene_transform), np.float64) if self.scene_transform else np.eye(4)
+        return (
+            np.array(json.loads(self.scene_transform), np.float64)
+            if self.scene_transform
+            else np.eye(4)
+        )
 
     def set_transform(self, matrix: np.ndarray) -> None:
         self.scene_transform = json.dumps(np.asarray(matrix, np.float64).tolist())

@@ -9,6 +9,7 @@ showing a new result replaces the previous one.
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import bpy
@@ -40,7 +41,12 @@ def forget_sessions() -> None:
 
 
 def bonsai_tool():
-    """Bonsai's ``bonsai.tool`` when Bonsai is enabled and has a project loaded, else None."""
+    """Bonsai's ``bonsai.tool`` when Bonsai is enabled and has a project loaded, else None.
+
+    Cheap enough for ``poll()``: an add-on that is not enabled is not imported.
+    """
+    if "bonsai" not in sys.modules:
+        return None
     try:
         import bonsai.tool as tool
     except ImportError:
@@ -112,8 +118,11 @@ def collection(scene, name: str = COLLECTION, *, clear: bool = False):
 
 
 def _remove_data(data) -> None:
-    stores = ((bpy.types.Mesh, bpy.data.meshes), (bpy.types.Curve, bpy.data.curves),
-              (bpy.types.Camera, bpy.data.cameras))
+    stores = (
+        (bpy.types.Mesh, bpy.data.meshes),
+        (bpy.types.Curve, bpy.data.curves),
+        (bpy.types.Camera, bpy.data.cameras),
+    )
     for kind, store in stores:
         if isinstance(data, kind):
             store.remove(data)
@@ -128,10 +137,10 @@ def build_plan(scene, model, transform: np.ndarray) -> dict:
     """
     import ifcopenshell.geom
 
+    from fv_bim.dread import geom_settings
+
     target = collection(scene, PLAN, clear=True)
-    settings = ifcopenshell.geom.settings()
-    settings.set("use-world-coords", True)
-    iterator = ifcopenshell.geom.iterator(settings, model.file, 1)
+    iterator = ifcopenshell.geom.iterator(geom_settings(), model.file, 1)
     objects = {}
     if not iterator.initialize():
         return objects
@@ -139,7 +148,9 @@ def build_plan(scene, model, transform: np.ndarray) -> dict:
         shape = iterator.get()
         element = model.file.by_guid(shape.guid)
         if not element.is_a("IfcOpeningElement") and not element.is_a("IfcSpace"):
-            verts = core.to_scene(transform, np.array(shape.geometry.verts, np.float64).reshape(-1, 3))
+            verts = core.to_scene(
+                transform, np.array(shape.geometry.verts, np.float64).reshape(-1, 3)
+            )
             faces = np.array(shape.geometry.faces, np.int64).reshape(-1, 3)
             name = f"{element.is_a()}/{getattr(element, 'Name', None) or element.GlobalId}"
             mesh = bpy.data.meshes.new(name)
@@ -206,11 +217,16 @@ def show_run(scene, sess: core.Session, transform: np.ndarray, *, plane: bool = 
         if plane and check.seed is not None:
             points = core.plane_points(sess.capture, sess.depth, sess.registration, check.seed)
             shown["planes"].append(
-                point_object(f"FV plane {label}", core.to_scene(transform, points), target,
-                             colour=PLANE_COLOUR)
+                point_object(
+                    f"FV plane {label}",
+                    core.to_scene(transform, points),
+                    target,
+                    colour=PLANE_COLOUR,
+                )
             )
-    shown["camera"] = camera_object(scene, sess.registration, sess.capture.intrinsics, transform,
-                                    target)
+    shown["camera"] = camera_object(
+        scene, sess.registration, sess.capture.intrinsics, transform, target
+    )
     return shown
 
 
@@ -261,7 +277,11 @@ def camera_object(scene, registration, intrinsics, transform: np.ndarray, target
     """A camera at the registered pose with the capture's field of view."""
     lens = core.camera_lens(intrinsics)
     data = bpy.data.cameras.new("FV camera")
-    data.lens, data.sensor_width, data.sensor_fit = lens["lens"], lens["sensor_width"], lens["sensor_fit"]
+    data.lens, data.sensor_width, data.sensor_fit = (
+        lens["lens"],
+        lens["sensor_width"],
+        lens["sensor_fit"],
+    )
     data.shift_x, data.shift_y = lens["shift_x"], lens["shift_y"]
     data.clip_start, data.clip_end = 0.05, 200.0
     obj = bpy.data.objects.new("FV camera", data)
@@ -271,21 +291,28 @@ def camera_object(scene, registration, intrinsics, transform: np.ndarray, target
     return obj
 
 
-def overview_camera(scene, objects, *, toward=None, name: str = "FV overview"):
+def overview_camera(
+    scene, objects, *, toward=None, aspect: float = 9 / 16, name: str = "FV overview"
+):
     """A camera framing ``objects`` from above and to the side of ``toward`` (a scene-frame
-    point, e.g. the registered camera: the side that was measured), else from the front left."""
-    corners = np.array([list(obj.matrix_world @ Vector(c)) for obj in objects for c in obj.bound_box])
+    point, e.g. the registered camera: the side that was measured), else from the front left;
+    ``aspect`` is the render's height / width."""
+    corners = np.array(
+        [list(obj.matrix_world @ Vector(c)) for obj in objects for c in obj.bound_box]
+    )
     centre = (corners.min(axis=0) + corners.max(axis=0)) / 2
     size = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0)))
+    up = Vector((0.0, 0.0, 1.0))
+    direction = Vector((-0.55, -1.0, 0.7))
     if toward is not None:
         facing = Vector((np.asarray(toward, np.float64) - centre).tolist()).normalized()
-        up = Vector((0.0, 0.0, 1.0))
-        direction = (facing + 0.6 * facing.cross(up) + 0.5 * up).normalized()
-    else:
-        direction = Vector((-0.55, -1.0, 0.7)).normalized()
+        if abs(facing.dot(up)) < 0.95:  # a frame seen from above keeps the default
+            direction = facing + 0.6 * facing.cross(up) + 0.5 * up
+    direction = direction.normalized()
     data = bpy.data.cameras.new(name)
     data.lens = 35.0
-    distance = 0.6 * size / math.tan(data.angle / 2) + 0.3
+    half_view = math.tan(data.angle / 2) * min(1.0, aspect)
+    distance = 0.45 * size / half_view + 0.3
     obj = bpy.data.objects.new(name, data)
     obj.location = Vector(centre.tolist()) + direction * distance
     obj.rotation_euler = (-direction).to_track_quat("-Z", "Y").to_euler()
@@ -294,8 +321,16 @@ def overview_camera(scene, objects, *, toward=None, name: str = "FV overview"):
     return obj
 
 
-def render(scene, camera, path, *, engine: str = "WORKBENCH", width: int = 480,
-           height: int | None = None, inputs: tuple = ()) -> Path:
+def render(
+    scene,
+    camera,
+    path,
+    *,
+    engine: str = "WORKBENCH",
+    width: int = 480,
+    height: int | None = None,
+    inputs: tuple = (),
+) -> Path:
     """Render ``scene`` from ``camera`` to a PNG at ``path`` (atomically); Workbench with object
     colours, or Cycles on the CPU with few samples."""
     from fv_vision._io import atomic_path
@@ -306,8 +341,15 @@ def render(scene, camera, path, *, engine: str = "WORKBENCH", width: int = 480,
     render_settings.resolution_x = width
     render_settings.resolution_y = height or round(width * aspect)
     render_settings.resolution_percentage = 100
-    render_settings.image_settings.file_format = "PNG"
+    image = render_settings.image_settings
+    image.file_format, image.color_mode, image.color_depth, image.compression = (
+        "PNG",
+        "RGB",
+        "8",
+        100,
+    )
     render_settings.use_file_extension = False
+    render_settings.dither_intensity = 0.0  # flat colours compress tenfold without the noise
     if engine == "CYCLES":
         render_settings.engine = "CYCLES"
         scene.cycles.device = "CPU"
@@ -334,5 +376,6 @@ def save_blend(path, *, inputs: tuple = ()) -> Path:
     from fv_vision._io import atomic_path
 
     with atomic_path(path, inputs=inputs) as tmp:
+        tmp.unlink()  # Blender backs up a file it overwrites (.blend1); let it write a new one
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, check_existing=False)
     return Path(path)

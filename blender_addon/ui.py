@@ -27,7 +27,10 @@ class FV_UL_results(bpy.types.UIList):
 
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0):
         row = layout.row(align=True)
-        row.label(text=("   " if item.member else "") + item.name, icon=STATE_ICONS.get(item.state, "NONE"))
+        row.label(
+            text=("   " if item.member else "") + item.name,
+            icon=STATE_ICONS.get(item.state, "NONE"),
+        )
         row.label(text=f"{1000 * item.hausdorff:.1f}")
         row.label(text=f"{1000 * item.mean:.1f}")
         row.label(text="yes" if item.within else "NO")
@@ -55,89 +58,99 @@ class FV_PT_framevision(bpy.types.Panel):
     def draw(self, context):
         props = context.scene.framevision
         layout = self.layout
-        self._model(layout, props)
-        self._capture(layout, props)
-        self._registration(layout, props)
-        self._check(layout, props)
-        self._points(layout, props)
+        _model(layout, props)
+        _capture(layout, props)
+        _registration(layout, props)
+        _check(layout, props)
+        _points(layout, props)
 
-    @staticmethod
-    def _model(layout, props):
-        box = layout.box()
-        box.label(text="Model", icon="FILE_3D")
-        box.prop(props, "model_path", text="")
-        row = box.row()
-        row.operator("fv.open_model")
-        if props.model_label:
-            row.label(text=props.model_label, icon="LINKED" if props.bonsai else "CHECKMARK")
 
-    @staticmethod
-    def _capture(layout, props):
-        box = layout.box()
-        box.label(text="Capture", icon="CAMERA_DATA")
-        box.prop(props, "capture_path", text="")
-        row = box.row()
-        row.operator("fv.load_capture")
-        if props.capture_frames:
-            row.label(text=f"{props.capture_frames} frames, {props.capture_width}x{props.capture_height}")
+def _model(layout, props):
+    box = layout.box()
+    box.label(text="Model", icon="FILE_3D")
+    box.prop(props, "model_path", text="")
+    row = box.row()
+    row.operator("fv.open_model")
+    if props.model_label:
+        row.label(text=props.model_label, icon="LINKED" if props.bonsai else "CHECKMARK")
 
-    @staticmethod
-    def _registration(layout, props):
-        box = layout.box()
-        box.label(text="Stakes and observations", icon="PINNED")
-        box.prop(props, "stakes_path")
-        box.prop(props, "stakes_crs")
-        box.prop(props, "obs_path")
-        row = box.row()
-        row.operator("fv.register")
-        if props.registered:
-            row.label(text=f"RMS {1000 * props.registration_rms:.1f} mm")
-            box.template_list("FV_UL_residuals", "", props, "residuals", props, "residual_index", rows=3)
 
-    @staticmethod
-    def _check(layout, props):
-        box = layout.box()
-        box.label(text="Check", icon="CHECKMARK")
-        row = box.row(align=True)
-        row.prop(props, "element_guid")
-        row.operator("fv.use_active", text="", icon="RESTRICT_SELECT_OFF")
-        box.prop(props, "tolerance")
-        box.operator("fv.check", icon="PLAY")
-        if len(props.results):
-            header = box.row(align=True)
-            for title in ("element", "Hausdorff mm", "mean mm", "within"):
-                header.label(text=title)
-            box.template_list("FV_UL_results", "", props, "results", props, "result_index", rows=4)
-        row = box.row(align=True)
-        row.operator("fv.write_deviation", icon="EXPORT")
-        row.operator("fv.save_ifc", icon="FILE_TICK")
-        if props.annotated:
-            box.label(text="FV_AsBuiltDeviation written (not saved yet)", icon="INFO")
-        legend = box.column(align=True)
-        tolerance_mm = 1000 * (props.checked_tolerance or props.tolerance)
-        limits = {"within": f"≤ {tolerance_mm:g} mm", "amber": f"≤ {2 * tolerance_mm:g} mm",
-                  "beyond": f"> {2 * tolerance_mm:g} mm", "unchecked": ""}
-        for state in core.STATES:
-            legend.label(text=f"{core.STATE_LABELS[state]} {limits[state]}".strip(), icon=STATE_ICONS[state])
+def _capture(layout, props):
+    box = layout.box()
+    box.label(text="Capture", icon="CAMERA_DATA")
+    box.prop(props, "capture_path", text="")
+    row = box.row()
+    row.operator("fv.load_capture")
+    if props.capture_frames:
+        row.label(
+            text=f"{props.capture_frames} frames, {props.capture_width}x{props.capture_height}"
+        )
 
-    @staticmethod
-    def _points(layout, props):
-        box = layout.box()
-        box.label(text="Planned points", icon="DOT")
-        row = box.row(align=True)
-        row.operator("fv.show_points")
-        row.operator("fv.show_targets")
-        box.prop(props, "spacing")
-        if len(props.points):
-            box.template_list("FV_UL_points", "", props, "points", props, "point_index", rows=4)
-            if 0 <= props.point_index < len(props.points):
-                point = props.points[props.point_index]
-                box.label(text=f"member: {point.member or point.element}")
-                if point.trace:
-                    box.label(text=f"trace: {point.trace}")
-        row = box.row(align=True)
-        row.operator("fv.export_points", text="Export Points")
-        row.operator("fv.export_targets", text="Export Targets")
+
+def _registration(layout, props):
+    box = layout.box()
+    box.label(text="Stakes and observations", icon="PINNED")
+    box.prop(props, "stakes_path")
+    box.prop(props, "stakes_crs")
+    box.prop(props, "obs_path")
+    row = box.row()
+    row.operator("fv.register")
+    if props.registered:
+        row.label(text=f"RMS {1000 * props.registration_rms:.1f} mm")
+        box.template_list(
+            "FV_UL_residuals", "", props, "residuals", props, "residual_index", rows=3
+        )
+
+
+def _check(layout, props):
+    box = layout.box()
+    box.label(text="Check", icon="CHECKMARK")
+    row = box.row(align=True)
+    row.prop(props, "element_guid")
+    row.operator("fv.use_active", text="", icon="RESTRICT_SELECT_OFF")
+    box.prop(props, "tolerance")
+    box.operator("fv.check", icon="PLAY")
+    if len(props.results):
+        header = box.row(align=True)
+        for title in ("element", "Hausdorff mm", "mean mm", "within"):
+            header.label(text=title)
+        box.template_list("FV_UL_results", "", props, "results", props, "result_index", rows=4)
+    row = box.row(align=True)
+    row.operator("fv.write_deviation", icon="EXPORT")
+    row.operator("fv.save_ifc", icon="FILE_TICK")
+    if props.annotated:
+        box.label(text="FV_AsBuiltDeviation written (not saved yet)", icon="INFO")
+    legend = box.column(align=True)
+    tolerance_mm = 1000 * (props.checked_tolerance or props.tolerance)
+    limits = {
+        "within": f"≤ {tolerance_mm:g} mm",
+        "amber": f"≤ {2 * tolerance_mm:g} mm",
+        "beyond": f"> {2 * tolerance_mm:g} mm",
+        "unchecked": "",
+    }
+    for state in core.STATES:
+        legend.label(
+            text=f"{core.STATE_LABELS[state]} {limits[state]}".strip(), icon=STATE_ICONS[state]
+        )
+
+
+def _points(layout, props):
+    box = layout.box()
+    box.label(text="Planned points", icon="DOT")
+    row = box.row(align=True)
+    row.operator("fv.show_points")
+    row.operator("fv.show_targets")
+    box.prop(props, "spacing")
+    if len(props.points):
+        box.template_list("FV_UL_points", "", props, "points", props, "point_index", rows=4)
+        if 0 <= props.point_index < len(props.points):
+            point = props.points[props.point_index]
+            box.label(text=f"member: {point.member or point.element}")
+            if point.trace:
+                box.label(text=f"trace: {point.trace}")
+    row = box.row(align=True)
+    row.operator("fv.export_points", text="Export Points")
+    row.operator("fv.export_targets", text="Export Targets")
 
 
 classes = (FV_UL_results, FV_UL_residuals, FV_UL_points, FV_PT_framevision)

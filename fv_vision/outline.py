@@ -358,6 +358,36 @@ def _loop_corners(
     )
     if corners is None:
         return None
+    edges = _fit_edges(
+        points, corners, hole=hole, corner_margin=corner_margin, edge_offset=edge_offset
+    )
+    # The coarse corners are judged on a few pixels; a corner between two fitted sides that
+    # hardly turn (a side face's sliver bending an edge) is no corner of the frame.
+    while len(corners) > 3:
+        turns = [_turn(edges[i - 1][1], edges[i][1]) for i in range(len(corners))]
+        straightest = int(np.argmin(turns))
+        if turns[straightest] >= min_turn:
+            break
+        corners = np.delete(np.asarray(corners), straightest)
+        edges = _fit_edges(
+            points, corners, hole=hole, corner_margin=corner_margin, edge_offset=edge_offset
+        )
+    # A corner is trusted as far from the coarse one as the cleaning and Douglas–Peucker
+    # can put it, and no farther than a small share of its shorter side.
+    coarse = points[corners]
+    chord = np.hypot(*(_next(coarse) - coarse).T)
+    reach = np.minimum(3.0 * epsilon, 0.3 * np.minimum(chord, _previous(chord)))
+    result = np.array(
+        [
+            _intersect(edges[i - 1], edges[i], coarse[i], reach=float(reach[i]))
+            for i in range(len(corners))
+        ]
+    )
+    return _orient(result, hole=hole)
+
+
+def _fit_edges(points, corners, *, hole: bool, corner_margin: float, edge_offset: float) -> list:
+    """The sub-pixel edge line (point, direction) of each side between consecutive corners."""
     inside = 1.0 if _signed_area(points) > 0 else -1.0
     edges = []
     for i in range(len(corners)):
@@ -378,18 +408,12 @@ def _loop_corners(
             shift = edge_offset * max(abs(outward[0]), abs(outward[1]))
             edge = (centre + shift * outward, direction)
         edges.append(edge)
-    # A corner is trusted as far from the coarse one as the cleaning and Douglas–Peucker
-    # can put it, and no farther than a small share of its shorter side.
-    coarse = points[corners]
-    chord = np.hypot(*(_next(coarse) - coarse).T)
-    reach = np.minimum(3.0 * epsilon, 0.3 * np.minimum(chord, _previous(chord)))
-    result = np.array(
-        [
-            _intersect(edges[i - 1], edges[i], coarse[i], reach=float(reach[i]))
-            for i in range(len(corners))
-        ]
-    )
-    return _orient(result, hole=hole)
+    return edges
+
+
+def _turn(first: np.ndarray, second: np.ndarray) -> float:
+    """The angle, radians, between two side directions."""
+    return float(np.arccos(np.clip(abs(float(first @ second)), 0.0, 1.0)))
 
 
 def _digital_edge(pixels: np.ndarray, outward: np.ndarray, edge_offset: float):

@@ -12,8 +12,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from fv_vision import sim
 from fv_vision.camera import Intrinsics
 from fv_vision.errors import FvError, FvWarning, RegionError
+from fv_vision.extract import extract_frame
 from fv_vision.metrics import hausdorff, match_vertices
 from fv_vision.outline import FrameOutline, extract_outline, outline_polygons
 
@@ -309,7 +311,6 @@ def test_to_json_is_the_design_outline_json():
 
 @pytest.fixture(scope="module")
 def paper_extractions():
-    sim = pytest.importorskip("fv_vision.sim")
     from fv_vision.filters import filter_capture
     from fv_vision.plane import grow_plane
 
@@ -370,3 +371,18 @@ def test_bad_options_are_refused_naming_the_option(option):
     (name,) = option
     with pytest.raises(FvError, match=f"^{name}="):
         outline_polygons(mask, **option)
+
+
+def test_a_side_bent_by_a_side_face_sliver_keeps_the_pentagons_corners():
+    # Turned 25° at 2 m, the inner side face of one board shows as a sliver that bent one
+    # side of the opening enough for a sixth coarse corner (simulator seed 4).
+    shape = sim.paper_frame("pentagon")
+    shot = sim.simulate_capture(shape, sim.pose_facing(2.0, yaw_deg=25), seed=4, wall_distance=3.0)
+    a, b = shape.outer[0], shape.outer[1]
+    inward = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
+    local = (a + b) / 2 + inward * sim.BOARD_FACE / 2
+    u, v = shot.capture.intrinsics.project(shot.pose[:3, :3] @ [*local, 0.0] + shot.pose[:3, 3])
+    outline = extract_frame(shot.capture, (int(round(u)), int(round(v)))).outline
+    assert len(outline.outer) == 5 and [len(h) for h in outline.holes] == [5]
+    truth = np.vstack([shot.truth_outer, *shot.truth_holes])
+    assert hausdorff(np.vstack([outline.outer, *outline.holes]), truth) < 0.012

@@ -115,12 +115,16 @@ def test_thin_boards_far_away_are_grown_whole():
     shape = sim.FrameShape(
         "ladder",
         np.array([[0, 0], [1.2, 0], [1.2, 0.6], [0, 0.6]]) - [0.6, 0.3],
-        (np.array([[0.038, 0.038], [0.038, 0.562], [0.581, 0.562], [0.581, 0.038]]) - [0.6, 0.3],
-         np.array([[0.619, 0.038], [0.619, 0.562], [1.162, 0.562], [1.162, 0.038]]) - [0.6, 0.3]),
+        (
+            np.array([[0.038, 0.038], [0.038, 0.562], [0.581, 0.562], [0.581, 0.038]]) - [0.6, 0.3],
+            np.array([[0.619, 0.038], [0.619, 0.562], [1.162, 0.562], [1.162, 0.038]]) - [0.6, 0.3],
+        ),
     )
     shot = sim.simulate_capture(shape, sim.pose_facing(2.2), frames=10, wall_distance=3.2)
     depth = filter_capture(shot.capture)
-    u, v = shot.capture.intrinsics.project(shot.pose[:3, :3] @ [-0.581, 0.0, 0.0] + shot.pose[:3, 3])
+    u, v = shot.capture.intrinsics.project(
+        shot.pose[:3, :3] @ [-0.581, 0.0, 0.0] + shot.pose[:3, 3]
+    )
     region = grow_quietly(depth, shot.capture.intrinsics, (int(round(u)), int(round(v))))
     assert iou(region.mask, shot.front_mask) > 0.85
 

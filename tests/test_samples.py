@@ -10,9 +10,9 @@ import ifcopenshell.validate
 import numpy as np
 import pytest
 from conftest import SAMPLE_MODELS
-from fv_samples import make_samples
 
 from fv_bim.model import open_model, placement_matrix
+from fv_samples import make_samples
 
 MODELS = {spec.stem: spec for spec in make_samples.MODELS}
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import shapely
 from conftest import REPO, SAMPLE_MODELS, shared_data
-from fv_samples import make_samples
 
 from fv_bim.cli import main
 from fv_bim.model import open_model
 from fv_bim.targets import load_transform, target_points
+from fv_samples import make_samples
 from fv_vision.errors import FvError
 
 SQUARE = SAMPLE_MODELS / "square_extrusion.ifc"

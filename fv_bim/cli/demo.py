@@ -84,7 +84,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'capture':<26} {'verdict':>7} {'Hausdorff to plan':>18} {'measurement error':>18}")
     for name, deviation, error in rows:
         verdict = "pass" if deviation.within_tolerance else "FAIL"
-        print(f"{name:<26} {verdict:>7} {1000 * deviation.hausdorff:15.1f} mm {1000 * error:15.1f} mm")
+        print(
+            f"{name:<26} {verdict:>7} {1000 * deviation.hausdorff:15.1f} mm {1000 * error:15.1f} mm"
+        )
     print(f"\nannotated IFCs and reports (open the .html files): {out.resolve()}")
     return 0
 

@@ -31,6 +31,8 @@ from fv_vision.plane import grow_plane
 
 # (distance m, yaw degrees, limit on the Hausdorff distance in mm) from the issue.
 CONDITIONS = ((1.0, 0.0, 10.0), (2.0, 25.0, 20.0), (3.0, 0.0, 35.0))
+# A wall stands this far (metres) behind the frame, as in a workshop.
+WALL_BEHIND = 1.0
 # The paper's Figure 3, Hausdorff at 1 m facing the frame, mm (the pentagon's figure is printed
 # twice in the text, identical to the rectangle's).
 PAPER_1M = {"square": 28.44, "rectangle": 79.30, "pentagon": 79.30}
@@ -59,7 +61,10 @@ def accuracy(trials: int) -> list[dict]:
             hausdorffs, means, corners = [], [], []
             for trial in range(trials):
                 scene = sim.simulate_capture(
-                    shape, sim.pose_facing(distance, yaw_deg=yaw), seed=trial
+                    shape,
+                    sim.pose_facing(distance, yaw_deg=yaw),
+                    seed=trial,
+                    wall_distance=distance + WALL_BEHIND,
                 )
                 outline = extract_frame(scene.capture, seed_pixel(scene, shape)).outline
                 measured = np.vstack([outline.outer, *outline.holes])
@@ -97,7 +102,7 @@ def speed(repeats: int) -> list[dict]:
     rows = []
     for name in sim.PAPER_FRAMES:
         shape = sim.paper_frame(name)
-        scene = sim.simulate_capture(shape, sim.pose_facing(1.5))
+        scene = sim.simulate_capture(shape, sim.pose_facing(1.5), wall_distance=1.5 + WALL_BEHIND)
         capture, seed = scene.capture, seed_pixel(scene, shape)
         depth = filter_capture(capture)
         intrinsics = capture.intrinsics
