@@ -55,6 +55,8 @@ __all__ = [
 ]
 
 DEFAULT_TOLERANCE = 0.02
+#: Below this overlap a member's measured outline is its whole frame's, not its own.
+MIN_MEMBER_OVERLAP = 0.5
 #: The element classes a seed's outline is matched against when no element is named.
 FRAME_CLASSES = ("IfcElementAssembly", "IfcWallElementedCase")
 
@@ -94,8 +96,9 @@ def check_capture(
     if depth is None:
         depth = filter_capture(capture)
     context = _Context(model, capture, registration, depth, tolerance, checked_at)
-    checks = [context.check_element(global_id) for global_id in elements]
-    checks += [context.check_seed(tuple(seed)) for seed in seeds]
+    checks = [context.check_element(global_id) for global_id in dict.fromkeys(elements)]
+    checks += [context.check_seed(tuple(seed)) for seed in dict.fromkeys(map(tuple, seeds))]
+    _refuse_twice(checks)
     return CheckRun(
         model_path=str(model.path),
         capture_path=capture.source,
@@ -158,15 +161,21 @@ def check_files(
 def write_outputs(
     model: Model, run: CheckRun, *, out, report=None, html=None, inputs: tuple = ()
 ) -> None:
-    """Write the annotated IFC and, when asked, the JSON and HTML reports (each atomically)."""
+    """Write the annotated IFC and, when asked, the JSON and HTML reports: all of them or,
+    when one fails, none (an earlier run's files stay as they were)."""
+    from fv_vision._io import all_or_nothing
+
     from .report import write_report_html, write_report_json
     from .writeback import write_deviations
 
-    write_deviations(model, run.elements, out, inputs=inputs)
-    if report:
-        write_report_json(run, report, inputs=inputs)
-    if html:
-        write_report_html(run, html, inputs=inputs)
+    paths = [p for p in (out, report, html) if p]
+    with all_or_nothing(paths, inputs=inputs) as temps:
+        written = iter(temps)
+        write_deviations(model, run.elements, next(written), inputs=inputs)
+        if report:
+            write_report_json(run, next(written), inputs=inputs)
+        if html:
+            write_report_html(run, next(written), inputs=inputs)
 
 
 class _Context:
@@ -195,6 +204,13 @@ class _Context:
                 f"should be seen, is not that face ({match.angle_deg:.0f}° from it, "
                 f"{1000 * match.offset:.0f} mm away, {100 * match.overlap:.0f}% overlap); "
                 "is the element built, in view and unobstructed?"
+            )
+        whole = _whole_of(element)
+        if whole is not None and match.overlap < MIN_MEMBER_OVERLAP:
+            raise ElementError(
+                f"{_label(element)}: its face grows into the face of {_label(whole)}, which "
+                f"it is part of ({100 * match.overlap:.0f}% of the measured outline is its own); "
+                "check that element instead: its members get their own figures."
             )
         return self._element_check(element, face, extraction, loops)
 
@@ -243,6 +259,8 @@ class _Context:
         members = []
         displacement = pairs.measured - pairs.planned
         for member_id, on_member in member_vertices(face, planned).items():
+            if member_id == element.GlobalId:  # a member checked on its own is no member of itself
+                continue
             chosen = np.flatnonzero(np.isin(pairs.planned_index, on_member.indices))
             if not chosen.size:
                 continue
@@ -295,6 +313,25 @@ class _Context:
 
     def _to_pixels(self, loop: np.ndarray) -> np.ndarray:
         return self.capture.intrinsics.project(self.registration.to_camera(loop))
+
+
+def _refuse_twice(checks: Sequence[ElementCheck]) -> None:
+    """One element gets one property set: refuse a run that would check one twice."""
+    seen: set[str] = set()
+    for item in (c for check in checks for c in (check, *check.members)):
+        if item.global_id in seen:
+            raise FvError(
+                f"{item.ifc_class} {item.global_id} would be checked twice (on its own and as a "
+                "member, or under two seeds); check an assembly or its members, not both."
+            )
+        seen.add(item.global_id)
+
+
+def _whole_of(element):
+    """The assembly or wall an element is aggregated or nested in, or None."""
+    for relation in (*getattr(element, "Decomposes", ()), *getattr(element, "Nests", ())):
+        return relation.RelatingObject
+    return None
 
 
 def _frame_elements(model: Model) -> list:

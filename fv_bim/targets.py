@@ -150,13 +150,19 @@ def target_points(
     )
 
 
+#: Closer targets than this are no fastening pattern (and would be millions of points).
+MIN_SPACING = 0.001
+
+
 def _check_lengths(spacing, edge) -> tuple[float, float]:
     try:
         spacing, edge = float(spacing), float(edge)
     except (TypeError, ValueError):
         raise FvError(f"spacing and edge must be numbers, got {spacing!r} and {edge!r}.") from None
-    if not math.isfinite(spacing) or spacing <= 0:
-        raise FvError(f"spacing must be a positive length in metres, got {spacing:g}.")
+    if not math.isfinite(spacing) or spacing < MIN_SPACING:
+        raise FvError(
+            f"spacing must be a length of at least {MIN_SPACING} m (1 mm), got {spacing:g}."
+        )
     if not math.isfinite(edge) or edge < 0:
         raise FvError(f"edge must be a length of 0 or more metres, got {edge:g}.")
     return spacing, edge

@@ -18,6 +18,8 @@ def check_output_path(path: str | os.PathLike, *, inputs: tuple = ()) -> Path:
     folder = out.parent if str(out.parent) else Path(".")
     if not folder.is_dir():
         raise OutputError(f"{out}: the output folder {folder} does not exist.")
+    if out.is_dir():
+        raise OutputError(f"{out}: is a folder; expected the path of a file to write.")
     for source in inputs:
         if source is not None and out.resolve() == Path(source).resolve():
             raise OutputError(
@@ -35,7 +37,10 @@ def atomic_path(path: str | os.PathLike, *, inputs: tuple = ()) -> Iterator[Path
     ``path`` is left as it was.
     """
     out = check_output_path(path, inputs=inputs)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix, dir=out.parent or ".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix, dir=out.parent or ".")
+    except OSError as error:
+        raise OutputError(f"{out}: cannot write there ({error.strerror}).") from None
     os.close(fd)
     tmp_path = Path(tmp)
     # mkstemp makes the file private; an output gets the permissions any new file would.
@@ -44,10 +49,34 @@ def atomic_path(path: str | os.PathLike, *, inputs: tuple = ()) -> Iterator[Path
     os.chmod(tmp_path, 0o666 & ~umask)
     try:
         yield tmp_path
-        os.replace(tmp_path, out)
+        try:
+            os.replace(tmp_path, out)
+        except OSError as error:
+            raise OutputError(f"{out}: cannot write there ({error.strerror}).") from None
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+@contextlib.contextmanager
+def all_or_nothing(paths, *, inputs: tuple = ()) -> Iterator[list[Path]]:
+    """Yield one temporary path per output; only when all were written do they replace
+    ``paths``, so a failure part-way leaves none of the outputs half-done or stale.
+
+    The temporary files sit beside their outputs and keep their suffixes.
+    """
+    outs = [check_output_path(p, inputs=inputs) for p in paths]
+    if len({o.resolve() for o in outs}) < len(outs):
+        raise OutputError(f"{', '.join(map(str, outs))}: the outputs must be different files.")
+    temps = [o.with_name(f".{o.stem}.partial{o.suffix}") for o in outs]
+    try:
+        yield temps
+        for temp, out in zip(temps, outs, strict=True):
+            os.replace(temp, out)
+    finally:
+        for temp in temps:
+            if temp.exists():
+                temp.unlink()
 
 
 def write_text(path: str | os.PathLike, text: str, *, inputs: tuple = ()) -> Path:

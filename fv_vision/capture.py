@@ -280,7 +280,8 @@ def _load_npz(path: Path, limit: int | None) -> Capture:
             if not isinstance(archive, np.lib.npyio.NpzFile):
                 raise ValueError("not an archive")
             arrays = {key: archive[key] for key in archive.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, AttributeError):
+    except (OSError, ValueError, EOFError, TypeError, zipfile.BadZipFile, AttributeError):
+        # np.load gives a bare array (no context manager: TypeError) for an .npy renamed .npz.
         raise CaptureError(
             f"{path}: cannot be read as a numpy .npz archive; expected {_ACCEPTED}."
         ) from None

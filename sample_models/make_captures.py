@@ -134,6 +134,8 @@ def main() -> None:
         run = simulate(model, [element], camera, moves=_moves(model, element, specs))
         out, _, truth_path = write_simulation(run, CAPTURES / f"{name}.npz")
         truth = json.loads(truth_path.read_text())
+        truth["model"] = f"../{model_file}"  # relative to the captures folder, not this machine
+        truth_path.write_text(json.dumps(truth, indent=2) + "\n")
         entries.append(
             {
                 "name": name,

@@ -146,6 +146,8 @@ def test_the_input_ifc_is_never_overwritten(tmp_path, capsys):
     [
         (("--tolerance=-5mm",), "positive length"),
         (("--tolerance", "abc"), "positive length"),
+        (("--tolerance", "20"), "did you mean 20mm"),
+        (("--element", "3hYVfvu9bMtRgUEn0Jdi0D"), "check that element instead"),
         (("--out", "/no/such/folder/out.ifc"), "does not exist"),
         (("--element", "0000000000000000000000"), "no element has GlobalId"),
     ],
@@ -179,7 +181,9 @@ def test_an_element_outside_the_view_is_named_with_where_it_projects(square_run)
     turned = run.registration.matrix.copy()
     turned[:3, :3] = turned[:3, :3] @ np.diag([-1.0, 1.0, -1.0])  # the camera looks away
     away = Registration(matrix=turned, rms=0.001, residuals={})
-    with pytest.raises(ElementError, match="not in view of the camera"):
+    with pytest.raises(
+        ElementError, match="not in view of the camera: its face (projects|is behind)"
+    ):
         check_capture(
             model, capture, away, elements=[MANIFEST["square_ok"]["element"]], depth=run.depth
         )
@@ -211,3 +215,26 @@ def test_fv_demo_checks_every_sample_and_writes_the_reports(tmp_path, capsys):
         assert (tmp_path / f"{name}.ifc").is_file()
         assert (tmp_path / f"{name}.html").is_file()
         assert json.loads((tmp_path / f"{name}.report.json").read_text())["elements"]
+
+
+def test_when_one_output_cannot_be_written_none_is(tmp_path, capsys):
+    (tmp_path / "folder.html").mkdir()  # the HTML report's path is taken by a folder
+    args = check_args(
+        "square_ok",
+        tmp_path,
+        "--report",
+        str(tmp_path / "r.json"),
+        "--html",
+        str(tmp_path / "folder.html"),
+    )
+    assert cli.main(args) == 2
+    assert "is a folder" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.html"]
+
+
+def test_an_element_named_twice_is_checked_once(tmp_path, capsys):
+    args = check_args("square_ok", tmp_path)
+    at = args.index("--element")
+    args.insert(at + 1, MANIFEST["square_ok"]["element"])
+    assert cli.main(args) == 0
+    assert capsys.readouterr().out.count("IfcElementAssembly square frame") == 1

@@ -36,6 +36,14 @@ def build_parser() -> argparse.ArgumentParser:
     for name in SUBCOMMANDS:
         module = importlib.import_module(f"{__name__}.{name}")
         module.add_parser(subparsers)
+    for command in subparsers.choices.values():
+        # Also after the subcommand (``fv check ... --verbose``), without undoing it before.
+        command.add_argument(
+            "--verbose",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="show tracebacks and details",
+        )
     return parser
 
 
@@ -63,6 +71,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted.", file=sys.stderr)
         return 130
+    except Exception as error:  # a bug, or an input no check foresaw: still one sentence
+        if args.verbose:
+            traceback.print_exc()
+        print(
+            f"error: unexpected {type(error).__name__}: {error} (run with --verbose for the "
+            "traceback and report it).",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
     finally:
         warnings.showwarning = previous
 

@@ -11,22 +11,30 @@ from fv_vision.errors import FvError
 from .extract import parse_seed
 
 EXIT_PASSED, EXIT_FAILED = 0, 1
+#: A bare tolerance above this (metres) is taken for millimetres written without the unit.
+MAX_BARE_TOLERANCE = 0.5
 
 
 def parse_length(text: str) -> float:
     """A length in metres from ``"0.02"``, ``"20mm"``, ``"2 cm"`` or ``"0.02m"``."""
     value = text.strip().lower().replace(" ", "")
-    factor = 1.0
+    factor, unit = 1.0, ""
     for suffix, scale in (("mm", 0.001), ("cm", 0.01), ("m", 1.0)):
         if value.endswith(suffix):
-            value, factor = value[: -len(suffix)], scale
+            value, factor, unit = value[: -len(suffix)], scale, suffix
             break
     try:
-        return float(value) * factor
+        length = float(value) * factor
     except ValueError:
         raise FvError(
             f"--tolerance {text!r}: expected a positive length such as 0.02 or 20mm."
         ) from None
+    if not unit and length > MAX_BARE_TOLERANCE:
+        raise FvError(
+            f"--tolerance {text}: a bare number is metres, so this is {length:g} m; "
+            f"did you mean {value}mm?"
+        )
+    return length
 
 
 def add_parser(subparsers) -> None:

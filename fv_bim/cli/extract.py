@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from fv_vision._io import check_output_path, write_json
+from fv_vision._io import all_or_nothing, check_output_path, write_json
 from fv_vision.capture import load_capture
-from fv_vision.errors import FvError
+from fv_vision.errors import FvError, OutputError
 from fv_vision.extract import Extraction, extract_frame
 from fv_vision.overlay import render_overlay, write_png
 
@@ -15,7 +16,7 @@ def parse_seed(text: str) -> tuple[int, int]:
     """``"U,V"`` → (u, v) integer pixels (column, row)."""
     parts = text.replace(" ", "").split(",")
     try:
-        u, v = (int(round(float(p))) for p in parts)
+        u, v = (int(p) for p in parts)
     except ValueError:
         raise FvError(
             f"--seed {text!r}: expected two pixel coordinates U,V such as 424,120."
@@ -47,23 +48,28 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     seed = parse_seed(args.seed)
+    if args.overlay and Path(args.overlay).suffix.lower() != ".png":
+        raise OutputError(f"--overlay {args.overlay}: expected a .png file name.")
     outputs = [p for p in (args.json, args.overlay) if p]
+    inputs = (args.capture,)
     for path in outputs:
-        check_output_path(path, inputs=(args.capture,))
+        check_output_path(path, inputs=inputs)
     capture = load_capture(args.capture)
     result = extract_frame(capture, seed)
     print(format_extraction(args.capture, capture.frames, result))
-    if args.json:
-        write_json(args.json, result.outline.to_json(), inputs=(args.capture,))
-    if args.overlay:
-        outline = result.outline
-        image = render_overlay(
-            result.depth,
-            region_mask=result.region.mask,
-            polygons=[outline.outer_px, *outline.holes_px],
-            seed=outline.seed,
-        )
-        write_png(args.overlay, image, inputs=(args.capture,))
+    with all_or_nothing(outputs, inputs=inputs) as temps:
+        written = iter(temps)
+        if args.json:
+            write_json(next(written), result.outline.to_json(), inputs=inputs)
+        if args.overlay:
+            outline = result.outline
+            image = render_overlay(
+                result.depth,
+                region_mask=result.region.mask,
+                polygons=[outline.outer_px, *outline.holes_px],
+                seed=outline.seed,
+            )
+            write_png(next(written), image, inputs=inputs)
     return 0
 
 
