@@ -146,7 +146,8 @@ def _thickness(mask: np.ndarray) -> float:
     the junctions of a frame's boards hardly change the ratio (unlike a largest inscribed
     circle, which a corner inflates).
     """
-    inside = np.pad(mask, 1).view(np.uint8)
+    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+    inside = np.pad(mask[y : y + h, x : x + w], 1).view(np.uint8)
     rim = np.count_nonzero(inside & ~cv2.erode(inside, _CROSS).astype(bool))
     return 2.0 * np.count_nonzero(inside) / max(rim, 1)
 
@@ -225,10 +226,15 @@ def _grow(
     local = scene.local(seed)
     mask = None
     scale = settings.scale
+    facing_normal = facing = None
     for iteration in range(settings.max_iterations):
         loose = iteration == 0 and settings.loose_first
         sigmas = settings.k * (max(scale, 1.0) if loose else scale)
-        candidates = scene.on_plane(normal, offset, sigmas) & scene.facing(normal, settings.cos_max)
+        # The angle test is tens of degrees wide: a refit that turns the plane by less than
+        # a degree leaves it as it was.
+        if facing is None or abs(float(normal @ facing_normal)) < _REUSE_FACING_COS:
+            facing_normal, facing = normal, scene.facing(normal, settings.cos_max)
+        candidates = scene.on_plane(normal, offset, sigmas) & facing
         grown = _seed_component(candidates, scene.bridgeable, local, settings.gap)
         if _collapsed(grown, mask):
             break
@@ -236,7 +242,7 @@ def _grow(
             mask = grown  # settled: the plane fitted to the last region stands
             break
         mask = grown
-        normal, offset, _ = scene.fit(mask)
+        normal, offset, _ = scene.fit(mask, at_most=_STEERING_POINTS)
         if settings.adapt:
             # The full-size region can show more noise than the coarse one (a wall's far end).
             scale = _clamp_noise(max(scale, scene.noise_scale(mask, normal, offset)))
@@ -497,13 +503,20 @@ class _Scene:
             np.multiply(ray.take(pixel, out=columns[row]), z, out=columns[row])
         return columns
 
-    def fit(self, mask: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """:func:`fit_plane` to the points under ``mask``."""
-        return _fit_columns(self.columns(np.flatnonzero(mask)))
+    def fit(
+        self, mask: np.ndarray, *, at_most: int | None = None
+    ) -> tuple[np.ndarray, float, float]:
+        """:func:`fit_plane` to the points under ``mask``, or to an even sample of
+        ``at_most`` of them (a refit during growth only steers the next pass)."""
+        index = np.flatnonzero(mask)
+        if at_most is not None and len(index) > at_most:
+            index = index[:: -(-len(index) // at_most)]
+        return _fit_columns(self.columns(index))
 
     def noise_scale(self, mask: np.ndarray, normal: np.ndarray, offset: float) -> float:
         """The spread of the region's depth residuals in one-frame sigmas (robust RMS)."""
         index = np.flatnonzero(mask)
+        index = index[:: max(1, len(index) // _STEERING_POINTS)]  # a median needs no more
         ratio = self.relative_error(normal, offset, index) / self.relative.take(index)
         return float(1.4826 * np.median(np.abs(ratio)))
 
@@ -716,6 +729,12 @@ def _touches_border(mask: np.ndarray, margin: int) -> bool:
     m = max(margin, 0) + 1
     return bool(mask[:m].any() or mask[-m:].any() or mask[:, :m].any() or mask[:, -m:].any())
 
+
+# A refit turning the plane by less than this (1°) keeps the last angle test.
+_REUSE_FACING_COS = math.cos(math.radians(1.0))
+
+# Points a refit during growth takes at most; the region's final plane is fitted to all.
+_STEERING_POINTS = 8000
 
 # The noise scale, in one-frame sigmas, is kept within this range: below it the depth unit
 # (1 mm) dominates; above it the image is not the camera's depth.
