@@ -430,6 +430,12 @@ def read_observations(path: str | os.PathLike) -> Observations:
     if "name" not in header:
         raise StakeError(f"{path} line {header_line}: the header has no name; expected {expected}.")
     columns = ("u", "v") if pixel else ("x", "y", "z")
+    extra = [c for c in header if c not in {"name", *columns}]
+    if extra:
+        raise StakeError(
+            f"{path} line {header_line}: the header has the column(s) {', '.join(extra)} "
+            f"beside {','.join(columns)}; expected {expected}."
+        )
     rows = _read_rows(path, columns, what="observation")
     if camera:
         for name, (_x, _y, z), number in rows:

@@ -100,8 +100,13 @@ def cross_check(model, traced: list[ElementPoints]) -> None:
             assert_same_vertices(e.points, geom, equal=not e.clipped, label=label)
 
 
-def model_files() -> list[Path]:
+def model_files() -> list:
+    """Every real export in ../shared/data/ifc (one skipped entry, with the reason, when that
+    folder is absent) and every sample model."""
     shared = sorted((SHARED_DATA / "ifc").glob("*.ifc"))
+    if not shared:
+        reason = f"third-party IFC exports {SHARED_DATA / 'ifc'} are not present"
+        shared = [pytest.param(None, marks=pytest.mark.skip(reason=reason), id="shared-data")]
     return shared + sorted(SAMPLE_MODELS.glob("*.ifc"))
 
 
@@ -165,10 +170,7 @@ def test_a_clipped_stud_is_its_clipped_solid_not_the_uncut_extrusion():
 
 
 def test_brep_chains_follow_figure_5_down_to_the_cartesian_point():
-    path = SAMPLE_MODELS / "square_brep.ifc"
-    if not path.exists():
-        pytest.skip("sample_models/square_brep.ifc is not generated yet")
-    model = open_model(path)
+    model = open_model(SAMPLE_MODELS / "square_brep.ifc")
     traced, _ = trace_model(model, ifc_class="IfcMember")
     for e in traced:
         matrix = placement_matrix(model, model.by_guid(e.global_id))

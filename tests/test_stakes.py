@@ -315,3 +315,10 @@ def test_a_pixel_outside_the_image_or_on_no_data_is_refused(wall_capture):
         observe(Observations("pixel", {"S2": (10.0, 60.0)}), depth, cam)
     with pytest.raises(StakeError, match="needs its Intrinsics"):
         observe(Observations("pixel", {"S1": (1.0, 1.0)}), depth)
+
+
+def test_observations_with_a_column_of_the_other_kind_are_refused(tmp_path):
+    path = tmp_path / "obs.csv"
+    path.write_text("name,u,v,z\nS1,100,120,1.5\n")
+    with pytest.raises(StakeError, match="the column\\(s\\) z beside u,v"):
+        read_observations(path)
