@@ -321,43 +321,35 @@ class FV_OT_show_points(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        reason = (
-            "Open the model first."
-            if _session(context).model is None
-            else "Select elements or type a GlobalId."
-            if not selected_elements(context)
-            else None
-        )
-        return _why_not(cls, reason)
+        return _why_not(cls, _selection_missing(context, "elements"))
 
     def execute(self, context):
-        props, sess = _props(context), _session(context)
+        sess = _session(context)
 
         def action():
             traced = sess.trace(_with_parts(sess.model, selected_elements(context)))
-            _clear_points(props, "DREAD")
-            target = tool.collection(context.scene, tool.POINTS)
-            _remove_named(target, "FV D-READ points")
-            for element in traced:
-                for index, chain in enumerate(element.traces):
-                    row = props.points.add()
-                    row.kind, row.element, row.member, row.index = (
-                        "DREAD",
-                        element.global_id,
-                        element.name or "",
-                        index,
-                    )
-                    row.name = f"{element.name or element.global_id} #{index}"
-                    row.trace = " < ".join(f"#{step} {kind}" for step, kind in chain)
-            points = [e.points for e in traced]
-            tool.point_object(
+            rows = [
+                (
+                    element.global_id,
+                    element.name or "",
+                    index,
+                    f"{element.name or element.global_id} #{index}",
+                    " < ".join(f"#{step} {kind}" for step, kind in chain),
+                )
+                for element in traced
+                for index, chain in enumerate(element.traces)
+            ]
+            points = _stack([e.points for e in traced])
+            _show_point_set(
+                context,
+                "DREAD",
                 "FV D-READ points",
-                core.to_scene(props.transform(), _stack(points)),
-                target,
+                rows,
+                points,
                 colour=tool.DREAD_COLOUR,
                 radius=0.008,
             )
-            return f"{sum(len(p) for p in points)} D-READ points of {len(traced)} elements."
+            return f"{len(points)} D-READ points of {len(traced)} elements."
 
         return _attempt(self, action)
 
@@ -370,14 +362,7 @@ class FV_OT_show_targets(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        reason = (
-            "Open the model first."
-            if _session(context).model is None
-            else "Select frames or type a GlobalId."
-            if not selected_elements(context)
-            else None
-        )
-        return _why_not(cls, reason)
+        return _why_not(cls, _selection_missing(context, "frames"))
 
     def execute(self, context):
         props, sess = _props(context), _session(context)
@@ -386,30 +371,56 @@ class FV_OT_show_targets(bpy.types.Operator):
             found = sess.target_points(
                 selected_elements(context), spacing=float(f"{props.spacing:.6g}")
             )
-            _clear_points(props, "TARGET")
-            target = tool.collection(context.scene, tool.POINTS)
-            _remove_named(target, "FV targets")
-            for targets in found:
-                for point in targets.points:
-                    row = props.points.add()
-                    row.kind, row.element, row.member, row.index = (
-                        "TARGET",
-                        targets.element,
-                        point.name or point.member,
-                        point.index,
-                    )
-                    row.name = f"{point.name or point.member} #{point.index}"
+            rows = [
+                (
+                    targets.element,
+                    point.name or point.member,
+                    point.index,
+                    f"{point.name or point.member} #{point.index}",
+                    None,
+                )
+                for targets in found
+                for point in targets.points
+            ]
             positions = _stack([t.positions for t in found])
-            tool.point_object(
+            _show_point_set(
+                context,
+                "TARGET",
                 "FV targets",
-                core.to_scene(props.transform(), positions),
-                target,
+                rows,
+                positions,
                 colour=tool.TARGET_COLOUR,
                 radius=0.012,
             )
             return f"{len(positions)} target points."
 
         return _attempt(self, action)
+
+
+def _selection_missing(context, what: str) -> str | None:
+    """Why the points of the selection cannot be shown, or None."""
+    if _session(context).model is None:
+        return "Open the model first."
+    if not selected_elements(context):
+        return f"Select {what} or type a GlobalId."
+    return None
+
+
+def _show_point_set(context, kind: str, name: str, rows, points, *, colour, radius) -> None:
+    """List ``rows`` (element, member, index, label, trace or None) in the panel under
+    ``kind`` and show ``points`` (project frame) as the point object ``name``."""
+    props = _props(context)
+    _clear_points(props, kind)
+    target = tool.collection(context.scene, tool.POINTS)
+    _remove_named(target, name)
+    for element, member, index, label, trace in rows:
+        row = props.points.add()
+        row.kind, row.element, row.member, row.index, row.name = kind, element, member, index, label
+        if trace is not None:
+            row.trace = trace
+    tool.point_object(
+        name, core.to_scene(props.transform(), points), target, colour=colour, radius=radius
+    )
 
 
 class FV_OT_export_points(bpy.types.Operator, ExportHelper):
