@@ -85,7 +85,7 @@ def check(args: argparse.Namespace) -> int:
 
     from fv_bim.check import check_files, check_tolerance, write_outputs
     from fv_bim.cli.check import EXIT_FAILED, EXIT_PASSED, format_run, parse_length
-    from fv_vision._io import check_output_path
+    from fv_vision._io import check_output_paths
     from fv_vision.errors import FvError
 
     addon = _addon()
@@ -94,10 +94,6 @@ def check(args: argparse.Namespace) -> int:
     outputs = [
         p for p in (args.out, args.report, args.html, args.blend, args.render, args.overview) if p
     ]
-    if len({Path(p).resolve() for p in outputs}) < len(outputs):
-        raise FvError(
-            "--out, --report, --html, --blend, --render and --overview must be different files."
-        )
     for option, path, suffix in (
         ("--blend", args.blend, ".blend"),
         ("--render", args.render, ".png"),
@@ -105,8 +101,7 @@ def check(args: argparse.Namespace) -> int:
     ):
         if path and Path(path).suffix.lower() != suffix:
             raise FvError(f"{option} {path}: expected a {suffix} file.")
-    for path in outputs:
-        check_output_path(path, inputs=inputs)
+    check_output_paths(outputs, inputs=inputs)
 
     model, run = check_files(
         args.model,

@@ -58,6 +58,14 @@ def atomic_path(path: str | os.PathLike, *, inputs: tuple = ()) -> Iterator[Path
             tmp_path.unlink()
 
 
+def check_output_paths(paths, *, inputs: tuple = ()) -> list[Path]:
+    """:func:`check_output_path` for each of several outputs, which must also differ."""
+    outs = [check_output_path(p, inputs=inputs) for p in paths]
+    if len({o.resolve() for o in outs}) < len(outs):
+        raise OutputError(f"{', '.join(map(str, outs))}: the outputs must be different files.")
+    return outs
+
+
 @contextlib.contextmanager
 def all_or_nothing(paths, *, inputs: tuple = ()) -> Iterator[list[Path]]:
     """Yield one temporary path per output; only when all were written do they replace
@@ -65,9 +73,7 @@ def all_or_nothing(paths, *, inputs: tuple = ()) -> Iterator[list[Path]]:
 
     The temporary files sit beside their outputs and keep their suffixes.
     """
-    outs = [check_output_path(p, inputs=inputs) for p in paths]
-    if len({o.resolve() for o in outs}) < len(outs):
-        raise OutputError(f"{', '.join(map(str, outs))}: the outputs must be different files.")
+    outs = check_output_paths(paths, inputs=inputs)
     temps = [o.with_name(f".{o.stem}.partial{o.suffix}") for o in outs]
     try:
         yield temps

@@ -55,6 +55,7 @@ __all__ = [
     "pose_facing",
     "d455_intrinsics",
     "simulate_capture",
+    "board_seed",
     "simulate_scene",
     "D455",
 ]
@@ -230,6 +231,24 @@ def pose_facing(
     pose[:3, :3] = np.diag([1.0, -1.0, -1.0]) @ turn @ tilt
     pose[:3, 3] = (float(offset[0]), float(offset[1]), float(distance))
     return pose
+
+
+def board_seed(scene: SimCapture) -> tuple[int, int]:
+    """A seed pixel on a simulated frame's face: the middle of the board along the first edge
+    of its outer loop (outer loops run counter-clockwise, so the board lies to the left).
+
+    Example:
+        >>> shot = simulate_capture(paper_frame("square"), pose_facing(1.0), frames=1,
+        ...                         intrinsics=d455_intrinsics(212, 120), noise=False)
+        >>> u, v = board_seed(shot)
+        >>> bool(shot.front_mask[v, u])
+        True
+    """
+    a, b = scene.shape.outer[0], scene.shape.outer[1]
+    inward = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
+    local = (a + b) / 2 + inward * BOARD_FACE / 2
+    u, v = scene.capture.intrinsics.project(scene.pose[:3, :3] @ [*local, 0.0] + scene.pose[:3, 3])
+    return int(round(u)), int(round(v))
 
 
 def d455_intrinsics(width: int = 848, height: int = 480) -> Intrinsics:

@@ -378,11 +378,7 @@ def test_a_side_bent_by_a_side_face_sliver_keeps_the_pentagons_corners():
     # side of the opening enough for a sixth coarse corner (simulator seed 4).
     shape = sim.paper_frame("pentagon")
     shot = sim.simulate_capture(shape, sim.pose_facing(2.0, yaw_deg=25), seed=4, wall_distance=3.0)
-    a, b = shape.outer[0], shape.outer[1]
-    inward = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
-    local = (a + b) / 2 + inward * sim.BOARD_FACE / 2
-    u, v = shot.capture.intrinsics.project(shot.pose[:3, :3] @ [*local, 0.0] + shot.pose[:3, 3])
-    outline = extract_frame(shot.capture, (int(round(u)), int(round(v)))).outline
+    outline = extract_frame(shot.capture, sim.board_seed(shot)).outline
     assert len(outline.outer) == 5 and [len(h) for h in outline.holes] == [5]
     truth = np.vstack([shot.truth_outer, *shot.truth_holes])
     assert hausdorff(np.vstack([outline.outer, *outline.holes]), truth) < 0.012

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from fv_vision._io import check_output_path
+from fv_vision._io import check_output_paths
 from fv_vision.errors import FvError
 
 from .extract import parse_seed
@@ -93,10 +92,7 @@ def run(args: argparse.Namespace) -> int:
     seeds = [parse_seed(text) for text in args.seed or ()]
     inputs = tuple(p for p in (args.model, args.capture, args.stakes, args.obs) if p)
     outputs = [p for p in (args.out, args.report, args.html) if p]
-    if len({Path(p).resolve() for p in outputs}) < len(outputs):
-        raise FvError("--out, --report and --html must be different files.")
-    for path in outputs:
-        check_output_path(path, inputs=inputs)
+    check_output_paths(outputs, inputs=inputs)
     model, run_ = check_files(
         args.model,
         args.capture,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fv_vision._io import all_or_nothing, check_output_path, write_json
+from fv_vision._io import all_or_nothing, check_output_paths, write_json
 from fv_vision.capture import load_capture
 from fv_vision.errors import FvError, OutputError
 from fv_vision.extract import Extraction, extract_frame
@@ -52,8 +52,7 @@ def run(args: argparse.Namespace) -> int:
         raise OutputError(f"--overlay {args.overlay}: expected a .png file name.")
     outputs = [p for p in (args.json, args.overlay) if p]
     inputs = (args.capture,)
-    for path in outputs:
-        check_output_path(path, inputs=inputs)
+    check_output_paths(outputs, inputs=inputs)  # before the work, not after it
     capture = load_capture(args.capture)
     result = extract_frame(capture, seed)
     print(format_extraction(args.capture, capture.frames, result))

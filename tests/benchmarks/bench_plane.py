@@ -50,13 +50,9 @@ def simulated() -> list[dict]:
             seed=5,
         )
         depth = filter_capture(shot.capture)
-        a, b = shape.outer[0], shape.outer[1]
-        inward = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
-        local = (a + b) / 2 + inward * sim.BOARD_FACE / 2
-        u, v = shot.capture.intrinsics.project(shot.pose[:3, :3] @ [*local, 0.0] + shot.pose[:3, 3])
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FvWarning)
-            region = grow_plane(depth, shot.capture.intrinsics, (int(round(u)), int(round(v))))
+            region = grow_plane(depth, shot.capture.intrinsics, sim.board_seed(shot))
         truth = shot.front_mask
         normal = shot.pose[:3, 2]  # the front face looks at the camera
         d = -float(normal @ shot.pose[:3, 3])

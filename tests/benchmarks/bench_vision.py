@@ -38,17 +38,6 @@ WALL_BEHIND = 1.0
 PAPER_1M = {"square": 28.44, "rectangle": 79.30, "pentagon": 79.30}
 
 
-def seed_pixel(scene: sim.SimCapture, shape: sim.FrameShape) -> tuple[int, int]:
-    """A pixel in the middle of the first board along the outer loop's first edge."""
-    a, b = shape.outer[0], shape.outer[1]
-    direction = (b - a) / np.linalg.norm(b - a)
-    inward = np.array([-direction[1], direction[0]])  # outer loops are counter-clockwise
-    local = (a + b) / 2 + inward * 0.0445
-    camera = scene.pose @ np.array([local[0], local[1], 0.0, 1.0])
-    u, v = scene.capture.intrinsics.project(camera[:3])
-    return int(round(u)), int(round(v))
-
-
 def truth_vertices(scene: sim.SimCapture) -> np.ndarray:
     return np.vstack([scene.truth_outer, *scene.truth_holes])
 
@@ -66,7 +55,7 @@ def accuracy(trials: int) -> list[dict]:
                     seed=trial,
                     wall_distance=distance + WALL_BEHIND,
                 )
-                outline = extract_frame(scene.capture, seed_pixel(scene, shape)).outline
+                outline = extract_frame(scene.capture, sim.board_seed(scene)).outline
                 measured = np.vstack([outline.outer, *outline.holes])
                 truth = truth_vertices(scene)
                 hausdorffs.append(1000 * hausdorff(measured, truth))
@@ -103,7 +92,7 @@ def speed(repeats: int) -> list[dict]:
     for name in sim.PAPER_FRAMES:
         shape = sim.paper_frame(name)
         scene = sim.simulate_capture(shape, sim.pose_facing(1.5), wall_distance=1.5 + WALL_BEHIND)
-        capture, seed = scene.capture, seed_pixel(scene, shape)
+        capture, seed = scene.capture, sim.board_seed(scene)
         depth = filter_capture(capture)
         intrinsics = capture.intrinsics
 
