@@ -85,8 +85,8 @@ def check(args: argparse.Namespace) -> int:
 
     from fv_bim.check import check_files, check_tolerance, write_outputs
     from fv_bim.cli.check import EXIT_FAILED, EXIT_PASSED, format_run, parse_length
-    from fv_vision._io import check_output_paths
     from fv_vision.errors import FvError
+    from fv_vision.output import check_output_paths
 
     addon = _addon()
     tolerance = check_tolerance(parse_length(args.tolerance), name="--tolerance")

@@ -303,7 +303,7 @@ class Session:
 
     def save_ifc(self, path: str | os.PathLike, *, inputs: tuple = ()) -> Path:
         """Write the model's file to a new ``path`` atomically (never the model's own file)."""
-        from fv_vision._io import atomic_path, check_output_path
+        from fv_vision.output import atomic_path, check_output_path
 
         self._need("model")
         guarded = (self.model.path, *inputs)
@@ -339,6 +339,6 @@ class Session:
         }
         for step in steps:
             if getattr(self, step) is None:
-                from fv_bim.errors import FvError
+                from fv_vision.errors import FvError
 
                 raise FvError(f"{missing[step]} first.")

@@ -435,8 +435,8 @@ class FV_OT_export_points(bpy.types.Operator, ExportHelper):
         return _why_not(cls, None if _session(context).traced else "Show D-READ points first.")
 
     def execute(self, context):
-        from fv_bim.cli.points import points_csv, points_json
-        from fv_vision._io import write_json, write_text
+        from fv_bim.dread import points_csv, points_json
+        from fv_vision.output import write_json, write_text
 
         sess = _session(context)
 
@@ -467,7 +467,7 @@ class FV_OT_export_targets(bpy.types.Operator, ExportHelper):
 
     def execute(self, context):
         from fv_bim.targets import targets_json
-        from fv_vision._io import write_json, write_text
+        from fv_vision.output import write_json, write_text
 
         sess = _session(context)
 

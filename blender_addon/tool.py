@@ -333,7 +333,7 @@ def render(
 ) -> Path:
     """Render ``scene`` from ``camera`` to a PNG at ``path`` (atomically); Workbench with object
     colours, or Cycles on the CPU with few samples."""
-    from fv_vision._io import atomic_path
+    from fv_vision.output import atomic_path
 
     size = camera.get("resolution")
     aspect = (size[1] / size[0]) if size else 9 / 16
@@ -373,7 +373,7 @@ def render(
 
 def save_blend(path, *, inputs: tuple = ()) -> Path:
     """Save the open file as ``path`` (atomically, as a copy; no .blend1 backup)."""
-    from fv_vision._io import atomic_path
+    from fv_vision.output import atomic_path
 
     with atomic_path(path, inputs=inputs) as tmp:
         tmp.unlink()  # Blender backs up a file it overwrites (.blend1); let it write a new one

@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from fv_vision.capture import Capture
+from fv_vision.errors import ElementError, FvError
 from fv_vision.extract import Extraction, extract_frame
 from fv_vision.filters import filter_capture
 
 from .deviation import measure_deviation
-from .errors import ElementError, FvError
 from .faces import FacePolygon
 from .match import (
     MemberVertices,
@@ -163,7 +163,7 @@ def write_outputs(
 ) -> None:
     """Write the annotated IFC and, when asked, the JSON and HTML reports: all of them or,
     when one fails, none (an earlier run's files stay as they were)."""
-    from fv_vision._io import all_or_nothing
+    from fv_vision.output import all_or_nothing
 
     from .report import write_report_html, write_report_json
     from .writeback import write_deviations
@@ -239,8 +239,7 @@ class _Context:
         return [self.registration.to_project(loop) for loop in (outline.outer, *outline.holes)]
 
     def _measured_normal(self, extraction: Extraction) -> np.ndarray:
-        rotation = self.registration.matrix[:3, :3] / self.registration.scale
-        return rotation @ extraction.outline.normal
+        return self.registration.direction_to_project(extraction.outline.normal)
 
     def _measured_d(self, extraction: Extraction) -> float:
         # A point of the measured plane, carried into the project frame, fixes its offset there.

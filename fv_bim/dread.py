@@ -55,8 +55,10 @@ Example: one 38 × 89 mm stud, 2.4 m long, extruded in a millimetre model.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import functools
+import io
 import math
 import os
 from collections.abc import Iterable
@@ -65,10 +67,14 @@ import ifcopenshell
 import ifcopenshell.geom
 import numpy as np
 
-from .errors import ElementError
+from fv_vision.errors import ElementError
+from fv_vision.geometry import signed_area
+
 from .model import Model, axis_placement_matrix, placement_matrix
 
 __all__ = [
+    "points_json",
+    "points_csv",
     "SOURCES",
     "TracedFace",
     "ElementPoints",
@@ -572,7 +578,7 @@ def _profile_loops(profile, scale: float) -> tuple[list[np.ndarray], list[list[C
     loops, chains = [], []
     for index, curve in enumerate(curves):
         loop, loop_chains = _curve_points(curve, scale)
-        clockwise = _signed_area(loop) < 0
+        clockwise = signed_area(loop) < 0
         if clockwise != (index > 0):
             loop, loop_chains = loop[::-1], loop_chains[::-1]
         loops.append(loop)
@@ -628,11 +634,6 @@ def _composite_points(curve) -> tuple[list, list[Chain]]:
         points.extend(p.Coordinates[:2] for p in run)
         chains.extend(head + (_step(segment), _step(parent), _step(p)) for p in run)
     return points, chains
-
-
-def _signed_area(loop: np.ndarray) -> float:
-    x, y = loop[:, 0], loop[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
 # --- the Brep trace --------------------------------------------------------------------
@@ -836,3 +837,39 @@ def _from_geom(element, shape, *, reason: str, clipped: bool) -> ElementPoints:
         clipped=clipped,
         reason=reason,
     )
+
+
+# --- outputs ---------------------------------------------------------------------------
+
+
+def points_json(model: Model, traced: list[ElementPoints], skipped: list[tuple[str, str]]) -> dict:
+    """The Points JSON of DESIGN.md: metres, project frame."""
+    return {
+        "file": str(model.path),
+        "schema": model.schema,
+        "unit_scale": model.unit_scale,
+        "elements": [
+            {
+                "global_id": e.global_id,
+                "ifc_class": e.ifc_class,
+                "name": e.name,
+                "source": e.source,
+                "points": e.points.tolist(),
+            }
+            for e in traced
+        ],
+        "skipped": [{"global_id": g, "reason": r} for g, r in skipped],
+    }
+
+
+def points_csv(traced: list[ElementPoints]) -> str:
+    """One row per point: global_id, ifc_class, name, source, x, y, z (metres, project frame)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["global_id", "ifc_class", "name", "source", "x", "y", "z"])
+    for e in traced:
+        for x, y, z in e.points.tolist():
+            writer.writerow(
+                [e.global_id, e.ifc_class, e.name or "", e.source, repr(x), repr(y), repr(z)]
+            )
+    return buffer.getvalue()

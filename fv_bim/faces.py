@@ -43,8 +43,10 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from fv_vision.errors import ElementError, FvError, FvWarning
+from fv_vision.geometry import newell_normal, plane_axes
+
 from .dread import body_representation, trace_model
-from .errors import ElementError, FvError, FvWarning
 
 __all__ = [
     "PlanarFace",
@@ -228,7 +230,7 @@ def _outward(loops: Sequence[np.ndarray], centre: np.ndarray) -> tuple[np.ndarra
     whatever order the file or the trace gave them."""
     loops = tuple(np.asarray(loop, dtype=float) for loop in loops)
     anchor = loops[0][0]
-    side = float(_newell(loops[0] - anchor) @ (loops[0].mean(axis=0) - centre))
+    side = float(newell_normal(loops[0] - anchor) @ (loops[0].mean(axis=0) - centre))
     return tuple(loop[::-1] for loop in loops) if side < 0 else loops
 
 
@@ -288,7 +290,7 @@ def _planar_face(member: str, loops: Sequence[np.ndarray], offset_tol: float) ->
     if not loops or len(loops[0]) < 3:
         return None
     anchor = loops[0][0]
-    vector = _newell(loops[0] - anchor)
+    vector = newell_normal(loops[0] - anchor)
     length = float(np.linalg.norm(vector))
     if length < 1e-15:
         return None
@@ -296,15 +298,10 @@ def _planar_face(member: str, loops: Sequence[np.ndarray], offset_tol: float) ->
     if any(np.max(np.abs((loop - anchor) @ normal)) > offset_tol for loop in loops):
         return None
     area = 0.5 * length - sum(
-        0.5 * abs(float(_newell(loop - anchor) @ normal)) for loop in loops[1:]
+        0.5 * abs(float(newell_normal(loop - anchor) @ normal)) for loop in loops[1:]
     )
     d = -float(normal @ loops[0].mean(axis=0))
     return PlanarFace(normal=normal, d=d, member=member, loops=loops, area=area)
-
-
-def _newell(loop: np.ndarray) -> np.ndarray:
-    """Twice the vector area of a closed loop (M, 3): its direction is the loop's normal."""
-    return np.cross(loop, np.roll(loop, -1, axis=0)).sum(axis=0)
 
 
 def _make_group(faces: list[PlanarFace]) -> PlaneGroup:
@@ -327,7 +324,7 @@ def face_polygon(group: PlaneGroup) -> FacePolygon:
     Faces are projected into the plane's 2-D frame (``axes[0]`` horizontal when the plane
     is not, ``axes[1]`` then points up), united (faces closer than 2 :data:`JOIN` are
     joined), and collinear points are merged. When the faces fall into separate pieces the
-    largest is returned, with an :class:`fv_bim.errors.FvWarning` that says how much was
+    largest is returned, with an :class:`fv_vision.errors.FvWarning` that says how much was
     left out.
 
     Example:
@@ -390,14 +387,7 @@ def unite(polygons: Sequence[shapely.Polygon]) -> shapely.Geometry:
 def _plane_frame(group: PlaneGroup) -> tuple[np.ndarray, np.ndarray]:
     """The plane's centre as origin (near the faces, for precision far from the project
     origin) and two in-plane unit axes with ``u × v = normal``."""
-    normal = group.normal
-    up = np.array([0.0, 0.0, 1.0])
-    u = np.cross(up, normal)
-    if np.linalg.norm(u) < 1e-9:
-        u = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
-    u /= np.linalg.norm(u)
-    v = np.cross(normal, u)
-    return group.centre.copy(), np.vstack([u, v])
+    return group.centre.copy(), plane_axes(group.normal)
 
 
 def _largest_polygon(geometry) -> shapely.Polygon:

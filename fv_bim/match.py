@@ -27,9 +27,9 @@ import shapely
 from shapely.ops import polylabel
 
 from fv_vision.camera import Intrinsics
+from fv_vision.errors import ElementError
 from fv_vision.metrics import match_vertices
 
-from .errors import ElementError
 from .faces import FacePolygon, frame_face
 from .model import Model
 from .results import Registration

@@ -37,7 +37,7 @@ import ifcopenshell.util.placement
 import ifcopenshell.util.unit
 import numpy as np
 
-from .errors import ElementError, FvWarning, ModelError
+from fv_vision.errors import ElementError, FvWarning, ModelError
 
 __all__ = [
     "Model",

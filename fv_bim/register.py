@@ -34,7 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FvError, FvWarning
+from fv_vision.errors import FvWarning, RegistrationError
+from fv_vision.transforms import check_transform
+
 from .results import Registration
 
 __all__ = ["RegistrationError", "register", "read_transform", "DEFAULT_MAX_RMS"]
@@ -51,10 +53,6 @@ _OUTLIER_SIGMAS = 5.0
 _OUTLIER_OVER_MAX_RMS = 1.25
 # Triples tried in the search for the stakes that agree (all of them up to 15 stakes).
 _MAX_TRIPLES = 455
-
-
-class RegistrationError(FvError):
-    """Stakes and observations that give no trustworthy camera→project transform."""
 
 
 def register(
@@ -295,15 +293,18 @@ def read_transform(path: str | os.PathLike) -> Registration:
         raise RegistrationError(f"{path}: no such file; expected a transform JSON.")
     try:
         payload = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise RegistrationError(f"{path}: is not JSON ({error}).") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise RegistrationError(f"{path}: cannot be read as transform JSON ({error}).") from None
     if isinstance(payload, list):
         payload = {"matrix": payload}
     if not isinstance(payload, dict) or "matrix" not in payload:
         raise RegistrationError(
             f'{path}: has no "matrix"; expected a transform JSON or a 4x4 list.'
         )
-    matrix, scale = _checked_matrix(payload["matrix"], path)
+    scale = check_transform(
+        payload["matrix"], name=f'{path}: "matrix"', similarity=True, error=RegistrationError
+    )
+    matrix = np.array(payload["matrix"], np.float64)
     rms = payload.get("rms", math.nan)
     residuals = payload.get("residuals", {})
     rejected = payload.get("rejected", [])
@@ -324,29 +325,3 @@ def read_transform(path: str | os.PathLike) -> Registration:
         rejected=tuple(rejected),
         scale=scale,
     )
-
-
-def _checked_matrix(value, path: Path) -> tuple[np.ndarray, float]:
-    try:
-        matrix = np.array(value, np.float64)
-    except (TypeError, ValueError):
-        matrix = np.zeros(0)
-    if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
-        raise RegistrationError(f'{path}: "matrix" is not a 4x4 array of numbers.')
-    if not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0], atol=1e-12):
-        raise RegistrationError(
-            f"{path}: the matrix's last row is {matrix[3].tolist()}; expected [0, 0, 0, 1]."
-        )
-    linear = matrix[:3, :3]
-    det = np.linalg.det(linear)
-    if not det > 0:
-        raise RegistrationError(
-            f"{path}: the matrix mirrors or collapses space; expected a rotation."
-        )
-    scale = float(np.cbrt(det))
-    if not np.allclose(linear.T @ linear / scale**2, np.eye(3), atol=1e-6):
-        raise RegistrationError(
-            f"{path}: the matrix's 3x3 part is not a rotation (times a scale); expected a rigid "
-            "or similarity transform."
-        )
-    return matrix, scale

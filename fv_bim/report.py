@@ -28,9 +28,9 @@ import math
 import os
 from pathlib import Path
 
-from fv_vision._io import check_output_path, write_json, write_text
+from fv_vision.errors import FvError
+from fv_vision.output import check_output_path, write_json, write_text
 
-from .errors import FvError
 from .report_html import render_html
 from .results import CheckRun
 

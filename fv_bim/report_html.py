@@ -40,6 +40,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from fv_vision.geometry import newell_normal, plane_axes
 from fv_vision.overlay import colourise_depth
 
 from .results import CheckRun, ElementCheck
@@ -431,10 +432,8 @@ def _plane_frame(check: ElementCheck, toward) -> tuple[np.ndarray, np.ndarray] |
     loop = np.asarray(check.planned_loops[0], np.float64) if check.planned_loops else None
     points = np.asarray(check.planned, np.float64).reshape(-1, 3)
     if loop is not None and len(loop) >= 3:
-        normal = np.cross(
-            loop - loop.mean(axis=0), np.roll(loop, -1, axis=0) - loop.mean(axis=0)
-        ).sum(axis=0)
         centre = loop.mean(axis=0)
+        normal = newell_normal(loop - centre)
     elif len(points) >= 3:
         centre = points.mean(axis=0)
         normal = np.linalg.svd(points - centre)[2][2]
@@ -446,11 +445,7 @@ def _plane_frame(check: ElementCheck, toward) -> tuple[np.ndarray, np.ndarray] |
     normal = normal / length
     if toward is not None and normal @ (np.asarray(toward, np.float64) - centre) < 0:
         normal = -normal
-    u = np.cross([0.0, 0.0, 1.0], normal)
-    if np.linalg.norm(u) < 1e-6:
-        u = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
-    u /= np.linalg.norm(u)
-    return centre, np.vstack([u, np.cross(normal, u)])
+    return centre, plane_axes(normal)
 
 
 def _exaggeration(longest: float, span: float) -> int:

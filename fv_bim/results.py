@@ -25,6 +25,8 @@ import datetime
 
 import numpy as np
 
+from fv_vision import transforms
+
 __all__ = ["Registration", "Deviation", "ElementCheck", "CheckRun", "PSET_NAME", "PSET_LENGTHS"]
 
 PSET_NAME = "FV_AsBuiltDeviation"
@@ -59,14 +61,15 @@ class Registration:
 
     def to_project(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) camera-frame points → project frame, metres."""
-        p = np.asarray(points, np.float64)
-        return p @ self.matrix[:3, :3].T + self.matrix[:3, 3]
+        return transforms.apply(self.matrix, points)
 
     def to_camera(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) project-frame points → camera frame, metres."""
-        inverse = np.linalg.inv(self.matrix)
-        p = np.asarray(points, np.float64)
-        return p @ inverse[:3, :3].T + inverse[:3, 3]
+        return transforms.apply(transforms.invert(self.matrix), points)
+
+    def direction_to_project(self, vectors: np.ndarray) -> np.ndarray:
+        """(..., 3) camera-frame directions → project frame, same length (scale taken out)."""
+        return transforms.apply_vector(self.matrix, vectors)
 
     def to_json(self) -> dict:
         """DESIGN.md's transform JSON."""

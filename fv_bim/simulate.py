@@ -50,13 +50,13 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from fv_vision._io import check_output_path, write_json, write_text
 from fv_vision.capture import save_capture
-from fv_vision.errors import FvError, FvWarning
+from fv_vision.errors import ElementError, FvError, FvWarning
+from fv_vision.output import check_output_path, write_json, write_text
 from fv_vision.sim import STAKE_RADIUS, FrameShape, SceneCapture, d455_intrinsics, simulate_scene
+from fv_vision.transforms import check_transform
 
 from .dread import body_representation
-from .errors import ElementError
 from .faces import FacePolygon, choose_side, face_polygon, frame_face, frame_members, planar_faces
 from .model import Model
 from .stakes import stakes_from_model
@@ -483,17 +483,7 @@ def _vector(value, label: str) -> np.ndarray:
 
 def _rigid(matrix, label: str) -> np.ndarray:
     array = np.array(matrix, dtype=np.float64)
-    if array.shape != (4, 4) or not np.isfinite(array).all():
-        raise FvError(f"{label} has shape {array.shape}; expected a finite 4x4 matrix.")
-    rotation = array[:3, :3]
-    if not (
-        np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6)
-        and np.linalg.det(rotation) > 0
-        and np.allclose(array[3], [0, 0, 0, 1])
-    ):
-        raise FvError(
-            f"{label} is not rigid; expected a rotation, a translation and a last row 0, 0, 0, 1."
-        )
+    check_transform(array, name=label)
     array.setflags(write=False)
     return array
 

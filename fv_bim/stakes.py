@@ -40,10 +40,9 @@ import numpy as np
 
 from fv_vision.camera import D455, Intrinsics, StereoSensor, sensor_for_device
 from fv_vision.capture import Capture
-from fv_vision.errors import CaptureError, FvError, FvWarning
+from fv_vision.errors import CaptureError, FvWarning, ModelError, StakeError
 from fv_vision.filters import filter_capture
 
-from .errors import ModelError
 from .model import Model, axis_placement_matrix, placement_matrix
 
 __all__ = [
@@ -72,10 +71,6 @@ _INLIER_SIGMAS = 3.0
 _MIN_SIGMA = 0.0005
 _MIN_SAMPLES = 6
 _HYPOTHESES = 64
-
-
-class StakeError(FvError):
-    """A stakes or observations file (or an observation) that cannot be used."""
 
 
 # ----------------------------------------------------------------------------- reading CSV

@@ -9,7 +9,7 @@ distances hold). A member whose centre line is shorter than twice ``edge`` gets 
 listed in ``skipped``.
 
 Frames: targets are computed in the project frame (metres). With a ``transform``, a (4, 4)
-rigid matrix that maps *output* coordinates to project coordinates (what ``fv register``
+rigid (or similarity) matrix that maps *output* coordinates to project coordinates (what ``fv register``
 writes: camera -> project; or robot base -> project), they are given in the output frame:
 ``p_out = inverse(transform) @ p_project``. Without ``toward``, a transform also chooses the
 side: the one facing the output frame's origin (the camera or robot).
@@ -29,22 +29,21 @@ Example: the square sample frame, 0.3 m spacing, in project coordinates.
 
 from __future__ import annotations
 
-import json
+import csv
+import io
 import math
-import os
+from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import shapely
 
-from .errors import ElementError, FvError
+from fv_vision.errors import ElementError, FvError
+from fv_vision.transforms import apply, apply_vector, check_transform, invert
+
 from .faces import FacePolygon, choose_side, face_polygon, planar_faces, unite
 
-__all__ = ["TargetPoint", "Targets", "target_points", "load_transform", "targets_json"]
-
-#: How far a transform's rotation may be from orthonormal (and its last row from 0 0 0 1).
-RIGID_TOL = 1e-6
+__all__ = ["TargetPoint", "Targets", "target_points", "targets_json", "targets_csv"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,7 +107,8 @@ def target_points(
     frame; ``transform``: (4, 4) rigid output -> project (see the module docstring).
     """
     spacing, edge = _check_lengths(spacing, edge)
-    matrix = np.eye(4) if transform is None else _check_rigid(np.asarray(transform, dtype=float))
+    matrix = np.eye(4) if transform is None else np.array(transform, np.float64)
+    check_transform(matrix, name="transform", similarity=True)
     entity = model.by_guid(element) if isinstance(element, str) else element
     groups = planar_faces(model, entity)
     seen_from = matrix[:3, 3] if transform is not None and toward is None else None
@@ -117,7 +117,7 @@ def target_points(
     except ElementError as error:
         raise ElementError(f"{model.path.name}: {entity.GlobalId}: {error}") from None
     face = face_polygon(groups[index])
-    inverse = np.linalg.inv(matrix)
+    inverse = invert(matrix)
     points, skipped = [], []
     for member in sorted(face.members, key=lambda gid: model.by_guid(gid).id()):
         lines = _centre_lines(face, member)
@@ -134,12 +134,12 @@ def target_points(
             continue
         name = model.by_guid(member).Name
         for k, position in enumerate(face.from_plane(np.vstack(xy))):
-            out = (inverse @ np.append(position, 1.0))[:3]
+            out = apply(inverse, position)
             points.append(TargetPoint(member, name, index, k, out))
     return Targets(
         element=entity.GlobalId,
         points=tuple(points),
-        normal=inverse[:3, :3] @ face.normal,
+        normal=apply_vector(inverse, face.normal),
         face=face,
         face_index=index,
         transform=matrix,
@@ -218,56 +218,6 @@ def _along(line: shapely.LineString, spacing: float, edge: float) -> np.ndarray:
     return start + distances[:, None] * unit
 
 
-def _check_rigid(matrix: np.ndarray, source: str = "transform") -> np.ndarray:
-    if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
-        raise FvError(
-            f"{source}: expected a 4x4 matrix of finite numbers, got shape {matrix.shape}."
-        )
-    rotation = matrix[:3, :3]
-    rigid = np.allclose(rotation.T @ rotation, np.eye(3), atol=RIGID_TOL)
-    if (
-        not rigid
-        or not np.allclose(matrix[3], [0, 0, 0, 1], atol=RIGID_TOL)
-        or np.linalg.det(rotation) < 0
-    ):
-        raise FvError(
-            f"{source}: expected a rigid 4x4 transform (a rotation and a translation, "
-            "last row 0 0 0 1)."
-        )
-    return matrix
-
-
-def load_transform(path: str | os.PathLike) -> np.ndarray:
-    """Read a (4, 4) float64 rigid transform, output -> project, metres.
-
-    The file is ``fv register``'s transform JSON (``{"matrix": 4x4 camera -> project, ...}``)
-    or a plain JSON list of 4 rows of 4 numbers.
-
-    Example:
-        >>> import json, tempfile
-        >>> path = tempfile.mkdtemp() + "/t.json"
-        >>> rows = [[1, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
-        >>> _ = open(path, "w").write(json.dumps(rows))
-        >>> load_transform(path)[:3, 3].tolist()
-        [2.0, 0.0, 0.0]
-    """
-    path = Path(path)
-    try:
-        payload = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FvError(f"{path}: no such transform file.") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise FvError(f"{path}: cannot be read as transform JSON ({error}).") from None
-    rows = payload.get("matrix") if isinstance(payload, dict) else payload
-    try:
-        matrix = np.array(rows, dtype=float)
-    except (TypeError, ValueError):
-        matrix = np.empty((0,))
-    if matrix.shape != (4, 4):
-        raise FvError(f'{path}: expected {{"matrix": [[...4 numbers...] x 4]}} or a 4x4 JSON list.')
-    return _check_rigid(matrix, str(path))
-
-
 def targets_json(targets: Targets, *, file: str | None = None) -> dict:
     """The targets as the ``fv targets --json`` payload (metres, output frame)."""
     return {
@@ -291,3 +241,22 @@ def targets_json(targets: Targets, *, file: str | None = None) -> dict:
         ],
         "skipped": [{"global_id": g, "reason": r} for g, r in targets.skipped],
     }
+
+
+#: The columns of :func:`targets_csv`: one row per target, metres, output frame.
+TARGETS_CSV_COLUMNS = ("element", "member", "name", "face", "index", "x", "y", "z")
+
+
+def targets_csv(targets: Sequence[Targets]) -> str:
+    """The targets of one or more frames as CSV text (``fv targets --csv``): a row per target,
+    coordinates in metres in the output frame, written to round-trip (``repr`` of floats)."""
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(TARGETS_CSV_COLUMNS)
+    for frame in targets:
+        for p in frame.points:
+            writer.writerow(
+                [frame.element, p.member, p.name or "", p.face, p.index]
+                + [repr(float(c)) for c in p.position]
+            )
+    return text.getvalue()

@@ -47,10 +47,9 @@ import ifcopenshell
 import ifcopenshell.api.pset
 import ifcopenshell.util.element
 
-from fv_vision._io import atomic_path, check_output_path
-from fv_vision.errors import OutputError
+from fv_vision.errors import FvError, OutputError
+from fv_vision.output import atomic_path, check_output_path
 
-from .errors import FvError
 from .model import Model
 from .results import PSET_LENGTHS, PSET_NAME, Deviation, ElementCheck
 
@@ -142,7 +141,7 @@ def read_deviation(model: Model, global_id: str) -> dict | None:
     """The element's ``FV_AsBuiltDeviation`` as plain values, lengths in METRES; None if absent.
 
     Keys are the property names (as :meth:`Deviation.to_json`); ``CheckedAt`` is the ISO 8601
-    string as written. Raises :class:`fv_bim.errors.ElementError` for an unknown GlobalId.
+    string as written. Raises :class:`fv_vision.errors.ElementError` for an unknown GlobalId.
     """
     element = model.by_guid(global_id)
     pset = ifcopenshell.util.element.get_pset(element, PSET_NAME)

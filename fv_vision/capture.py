@@ -35,9 +35,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ._io import atomic_path, check_output_path
 from .camera import DISTORTION_MODELS, Intrinsics
 from .errors import CaptureError, FvWarning, OutputError
+from .output import atomic_path, check_output_path
 
 __all__ = ["Capture", "load_capture", "save_capture", "record_capture"]
 

@@ -1,4 +1,4 @@
-"""The error hierarchy shared by every FrameVision package.
+"""The error hierarchy shared by every FrameVision package (``fv_vision``, ``fv_bim``, the add-on).
 
 Every error a user can cause (a bad file, a bad argument, a seed on no data) is an
 :class:`FvError` whose message is one plain sentence naming the file or argument and what
@@ -21,6 +21,10 @@ __all__ = [
     "SeedError",
     "RegionError",
     "OutputError",
+    "ModelError",
+    "ElementError",
+    "StakeError",
+    "RegistrationError",
     "FvWarning",
 ]
 
@@ -43,6 +47,22 @@ class RegionError(FvError):
 
 class OutputError(FvError):
     """An output path that cannot be written (missing folder, same as an input)."""
+
+
+class ModelError(FvError):
+    """An IFC file that cannot be opened or understood (missing, not IFC, truncated, schema)."""
+
+
+class ElementError(FvError):
+    """An element that is unknown or has no usable geometry."""
+
+
+class StakeError(FvError):
+    """A stakes or observations file (or an observation) that cannot be used."""
+
+
+class RegistrationError(FvError):
+    """Stakes and observations that give no trustworthy camera→project transform."""
 
 
 class FvWarning(UserWarning):

@@ -55,6 +55,7 @@ import numpy as np
 
 from .camera import Intrinsics
 from .errors import FvError, RegionError
+from .geometry import signed_area
 
 if TYPE_CHECKING:
     from .plane import PlaneRegion
@@ -388,7 +389,7 @@ def _loop_corners(
 
 def _fit_edges(points, corners, *, hole: bool, corner_margin: float, edge_offset: float) -> list:
     """The sub-pixel edge line (point, direction) of each side between consecutive corners."""
-    inside = 1.0 if _signed_area(points) > 0 else -1.0
+    inside = 1.0 if signed_area(points) > 0 else -1.0
     edges = []
     for i in range(len(corners)):
         centre, direction, used = _fit_side(
@@ -656,16 +657,10 @@ def _previous(values: np.ndarray) -> np.ndarray:
     return np.concatenate((values[-1:], values[:-1]))
 
 
-def _signed_area(loop: np.ndarray) -> float:
-    """Shoelace area of a closed loop (N, 2) (u, v), px²; positive is clockwise on screen."""
-    u, v = loop[:, 0], loop[:, 1]
-    return 0.5 * float(u[:-1] @ v[1:] - u[1:] @ v[:-1] + u[-1] * v[0] - u[0] * v[-1])
-
-
 def _orient(corners: np.ndarray, *, hole: bool) -> np.ndarray:
     # In (u, v) with v down a negative shoelace area is counter-clockwise as the camera sees
     # it: the right-hand rule then gives the normal pointing at the camera.
-    if (_signed_area(corners) > 0) != hole:
+    if (signed_area(corners) > 0) != hole:
         corners = corners[::-1]
     first = int(np.lexsort((corners[:, 0], np.round(corners.sum(axis=1), 6)))[0])
     return np.ascontiguousarray(np.roll(corners, -first, axis=0), dtype=np.float64)

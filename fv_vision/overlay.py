@@ -18,8 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ._io import atomic_path
 from .errors import OutputError
+from .output import atomic_path
 
 __all__ = ["colourise_depth", "render_overlay", "write_png"]
 

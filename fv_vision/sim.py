@@ -40,6 +40,8 @@ from scipy import ndimage
 from .camera import D455, Intrinsics, StereoSensor
 from .capture import Capture
 from .errors import FvError
+from .geometry import signed_area
+from .transforms import check_transform
 
 __all__ = [
     "BOARD_FACE",
@@ -102,12 +104,12 @@ class FrameShape:
     def __post_init__(self) -> None:
         label = f"frame {self.name!r}"
         outer = _ring(self.outer, f"{label}: outer")
-        if _signed_area(outer) <= 0:
+        if signed_area(outer) <= 0:
             raise FvError(f"{label}: the outer loop is clockwise; expected counter-clockwise.")
         holes = []
         for index, hole in enumerate(self.holes):
             ring = _ring(hole, f"{label}: hole {index}")
-            if _signed_area(ring) >= 0:
+            if signed_area(ring) >= 0:
                 raise FvError(f"{label}: hole {index} is counter-clockwise; expected clockwise.")
             holes.append(ring)
         if not (math.isfinite(self.board_depth) and self.board_depth > 0):
@@ -148,11 +150,6 @@ def _ring(points: np.ndarray, label: str) -> np.ndarray:
         raise FvError(f"{label} has {len(ring)} vertices; expected at least 3.")
     ring.setflags(write=False)
     return ring
-
-
-def _signed_area(ring: np.ndarray) -> float:
-    x, y = ring[:, 0], ring[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
 def paper_frame(name: str) -> FrameShape:
@@ -586,17 +583,7 @@ def _check_pose(shape, pose, label: str) -> np.ndarray:
     if not isinstance(shape, FrameShape):
         raise FvError(f"shape is {type(shape).__name__}; expected a FrameShape.")
     matrix = np.array(pose, dtype=np.float64)
-    if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
-        raise FvError(
-            f"{label} has shape {matrix.shape}; expected a finite (4, 4) local -> camera matrix."
-        )
-    rotation = matrix[:3, :3]
-    rigid = np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6) and np.linalg.det(rotation) > 0
-    if not rigid or not np.allclose(matrix[3], [0, 0, 0, 1]):
-        raise FvError(
-            f"{label} is not a rigid transform; expected a rotation, a translation and "
-            "[0, 0, 0, 1]."
-        )
+    check_transform(matrix, name=f"{label} (local -> camera)")
     matrix.setflags(write=False)
     return matrix
 

@@ -38,7 +38,7 @@ import ifcopenshell.guid
 import ifcopenshell.validate
 import numpy as np
 
-from fv_vision._io import atomic_path, write_text
+from fv_vision.output import atomic_path, write_text
 
 HERE = Path(__file__).resolve().parent
 

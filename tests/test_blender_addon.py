@@ -17,8 +17,7 @@ bpy = pytest.importorskip("bpy", reason="the bpy module (pip install bpy==5.0.*)
 
 import blender_addon  # noqa: E402
 from blender_addon import core, operators, tool, ui  # noqa: E402
-from fv_bim.cli.points import points_csv  # noqa: E402
-from fv_bim.dread import trace_element  # noqa: E402
+from fv_bim.dread import points_csv, trace_element  # noqa: E402
 from fv_bim.model import open_model  # noqa: E402
 from fv_bim.targets import targets_json  # noqa: E402
 from fv_bim.writeback import read_deviation  # noqa: E402

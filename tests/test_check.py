@@ -13,12 +13,11 @@ from conftest import SAMPLE_MODELS
 
 from fv_bim import cli
 from fv_bim.check import check_capture, check_files
-from fv_bim.errors import ElementError
 from fv_bim.model import open_model
 from fv_bim.results import Registration
 from fv_bim.writeback import read_deviation
 from fv_vision.capture import load_capture
-from fv_vision.errors import FvError
+from fv_vision.errors import ElementError, FvError
 
 CAPTURES = SAMPLE_MODELS / "captures"
 MANIFEST = {e["name"]: e for e in json.loads((CAPTURES / "manifest.json").read_text())["captures"]}

@@ -28,8 +28,8 @@ from fv_bim.dread import (
     trace_element,
     trace_model,
 )
-from fv_bim.errors import ElementError
 from fv_bim.model import open_model, placement_matrix
+from fv_vision.errors import ElementError
 
 TOLERANCE = 1e-6  # metres
 

@@ -11,11 +11,10 @@ from conftest import SAMPLE_MODELS, shared_data
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fv_bim.errors import ElementError, FvWarning
 from fv_bim.faces import choose_side, face_polygon, frame_face, group_faces, planar_faces
 from fv_bim.model import open_model
 from fv_samples import make_samples
-from fv_vision.errors import FvError
+from fv_vision.errors import ElementError, FvError, FvWarning
 from fv_vision.sim import paper_frame
 
 FRONT = np.array([0.5, -math.sqrt(3) / 2, 0.0])  # the samples' camera side, project frame

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from fv_vision._io import all_or_nothing, write_text
 from fv_vision.errors import OutputError
+from fv_vision.output import all_or_nothing, write_text
 
 
 def test_a_failure_part_way_leaves_no_output_and_the_old_ones_untouched(tmp_path):

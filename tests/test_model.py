@@ -14,8 +14,8 @@ from conftest import SHARED_DATA, shared_data
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fv_bim.errors import ElementError, FvWarning, ModelError
 from fv_bim.model import axis_placement_matrix, open_model, placement_chain, placement_matrix
+from fv_vision.errors import ElementError, FvWarning, ModelError
 
 MINIMAL_539 = "ifc/IOSfiles_539--rotated-studs--minimal-reproducible--augmented.ifc"
 

@@ -18,9 +18,9 @@ import fv_bim.cli as cli
 from fv_bim.register import RegistrationError, read_transform, register
 from fv_bim.results import Registration
 from fv_bim.stakes import read_stakes
-from fv_vision._io import write_json
 from fv_vision.capture import save_capture
 from fv_vision.errors import FvWarning
+from fv_vision.output import write_json
 from fv_vision.sim import d455_intrinsics, paper_frame, pose_facing, simulate_capture
 
 

@@ -20,13 +20,12 @@ from _chromium import require_chromium, screenshot
 from conftest import SAMPLE_MODELS
 
 from fv_bim.dread import trace_element
-from fv_bim.errors import FvError
 from fv_bim.faces import frame_face, frame_members
 from fv_bim.model import open_model, placement_matrix
 from fv_bim.report import REPORT_VERSION, report_json, write_report_html, write_report_json
 from fv_bim.report_html import COLOURS, plan_view_svg
 from fv_bim.results import PSET_LENGTHS, CheckRun, Deviation, ElementCheck, Registration
-from fv_vision.errors import OutputError
+from fv_vision.errors import FvError, OutputError
 from fv_vision.sim import paper_frame, pose_facing, simulate_capture
 
 WHEN = datetime.datetime(2026, 12, 13, 11, 30, tzinfo=datetime.UTC)

@@ -19,12 +19,11 @@ from conftest import SAMPLE_MODELS
 
 import fv_bim.cli as cli
 from fv_bim import simulate as fs
-from fv_bim.errors import ElementError
 from fv_bim.model import open_model
 from fv_bim.register import register
 from fv_bim.stakes import Observations, observe
 from fv_vision.capture import load_capture
-from fv_vision.errors import FvError, FvWarning
+from fv_vision.errors import ElementError, FvError, FvWarning
 from fv_vision.sim import SURFACES
 
 SQUARE = "2wm$rOUkDVYxf97ugwTJKF"

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from conftest import SAMPLE_MODELS, shared_data
 
-from fv_bim.errors import ModelError
 from fv_bim.model import open_model
 from fv_bim.stakes import (
     MapConversion,
@@ -24,7 +23,7 @@ from fv_bim.stakes import (
     stakes_from_model,
 )
 from fv_vision.capture import Capture
-from fv_vision.errors import FvWarning
+from fv_vision.errors import FvWarning, ModelError
 from fv_vision.filters import filter_capture
 from fv_vision.sim import d455_intrinsics, paper_frame, pose_facing, simulate_capture
 

@@ -13,7 +13,8 @@ from conftest import REPO, SAMPLE_MODELS, shared_data
 
 from fv_bim.cli import main
 from fv_bim.model import open_model
-from fv_bim.targets import load_transform, target_points
+from fv_bim.register import read_transform
+from fv_bim.targets import target_points
 from fv_samples import make_samples
 from fv_vision.errors import FvError
 
@@ -120,11 +121,28 @@ def test_dds_cad_frame_targets_on_every_member():
         lambda m: m,
     ],
 )
-def test_load_transform_reads_register_json_and_plain_lists(tmp_path, payload):
+def test_read_transform_reads_register_json_and_plain_lists(tmp_path, payload):
     matrix = _camera_pose(1.5)
     path = tmp_path / "t.json"
     path.write_text(json.dumps(payload(matrix.tolist())))
-    np.testing.assert_allclose(load_transform(path), matrix)
+    np.testing.assert_allclose(read_transform(path).matrix, matrix)
+
+
+def test_a_similarity_from_fv_register_gives_targets_at_the_same_places(tmp_path):
+    # fv register --similarity writes a scaled rotation; targets in that frame, carried back
+    # through it, land where the rigid frame's targets land.
+    model = open_model(SQUARE)
+    (frame,) = model.file.by_type("IfcElementAssembly")
+    pose = _camera_pose(1.5)
+    scaled = pose.copy()
+    scaled[:3, :3] *= 1.002
+    path = tmp_path / "similar.json"
+    path.write_text(json.dumps({"matrix": scaled.tolist(), "rms": 0.001, "scale": 1.002}))
+    similar = target_points(model, frame, transform=read_transform(path).matrix)
+    rigid = target_points(model, frame, transform=pose)
+    back = similar.positions @ scaled[:3, :3].T + scaled[:3, 3]
+    np.testing.assert_allclose(back, rigid.positions @ pose[:3, :3].T + pose[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(similar.normal), 1.0, atol=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -133,16 +151,16 @@ def test_load_transform_reads_register_json_and_plain_lists(tmp_path, payload):
         "{not json",
         '{"matrix": [[1, 0], [0, 1]]}',
         '{"rms": 1}',
-        "[[2,0,0,0],[0,2,0,0],[0,0,2,0],[0,0,0,1]]",
+        "[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]",
         "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]",
         '"matrix"',
     ],
 )
-def test_load_transform_refuses_malformed_transforms(tmp_path, text):
+def test_read_transform_refuses_malformed_transforms(tmp_path, text):
     path = tmp_path / "t.json"
     path.write_text(text)
     with pytest.raises(FvError, match="t.json"):
-        load_transform(path)
+        read_transform(path)
 
 
 def test_bad_spacing_and_edge_are_refused():

@@ -15,12 +15,11 @@ import pytest
 from conftest import SAMPLE_MODELS, shared_data
 
 from fv_bim.dread import trace_element
-from fv_bim.errors import ElementError, FvError
 from fv_bim.faces import frame_members
 from fv_bim.model import open_model
 from fv_bim.results import PSET_LENGTHS, PSET_NAME, Deviation, ElementCheck
 from fv_bim.writeback import read_deviation, write_deviations
-from fv_vision.errors import OutputError
+from fv_vision.errors import ElementError, FvError, OutputError
 
 DDS_CAD = "ifc/IOSfiles_539--rotated-studs--minimal-reproducible--augmented.ifc"
 WHEN = datetime.datetime(2026, 12, 13, 11, 30, 5, tzinfo=datetime.UTC)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from fv_vision._io import check_output_paths
 from fv_vision.errors import FvError
+from fv_vision.output import check_output_paths
 
 from .extract import parse_seed
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fv_vision._io import all_or_nothing, check_output_paths, write_json
 from fv_vision.capture import load_capture
 from fv_vision.errors import FvError, OutputError
 from fv_vision.extract import Extraction, extract_frame
+from fv_vision.output import all_or_nothing, check_output_paths, write_json
 from fv_vision.overlay import render_overlay, write_png
 
 

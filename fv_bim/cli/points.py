@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import time
 from collections import Counter
 
-from fv_vision._io import check_output_path, write_json, write_text
+from fv_vision.errors import ElementError, FvError
+from fv_vision.output import check_output_path, write_json, write_text
 
-from ..dread import SOURCES, ElementPoints, trace_model
-from ..errors import ElementError, FvError
+from ..dread import SOURCES, points_csv, points_json, trace_model
 from ..model import Model, open_model, placement_chain
 
 
@@ -79,39 +77,6 @@ def run(args: argparse.Namespace) -> int:
         elif args.csv:
             write_text(args.csv, points_csv(traced), inputs=(path,))
     return 0
-
-
-def points_json(model: Model, traced: list[ElementPoints], skipped: list[tuple[str, str]]) -> dict:
-    """The Points JSON of DESIGN.md: metres, project frame."""
-    return {
-        "file": str(model.path),
-        "schema": model.schema,
-        "unit_scale": model.unit_scale,
-        "elements": [
-            {
-                "global_id": e.global_id,
-                "ifc_class": e.ifc_class,
-                "name": e.name,
-                "source": e.source,
-                "points": e.points.tolist(),
-            }
-            for e in traced
-        ],
-        "skipped": [{"global_id": g, "reason": r} for g, r in skipped],
-    }
-
-
-def points_csv(traced: list[ElementPoints]) -> str:
-    """One row per point: global_id, ifc_class, name, source, x, y, z (metres, project frame)."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["global_id", "ifc_class", "name", "source", "x", "y", "z"])
-    for e in traced:
-        for x, y, z in e.points.tolist():
-            writer.writerow(
-                [e.global_id, e.ifc_class, e.name or "", e.source, repr(x), repr(y), repr(z)]
-            )
-    return buffer.getvalue()
 
 
 def summary_line(model: Model, traced, skipped, seconds: float) -> str:

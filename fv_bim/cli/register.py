@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 
-from fv_vision._io import check_output_path, write_json
 from fv_vision.capture import load_capture
 from fv_vision.errors import FvError
+from fv_vision.output import check_output_path, write_json
 
 from ..model import open_model
 from ..register import DEFAULT_MAX_RMS, register

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fv_vision._io import check_output_path
 from fv_vision.errors import FvError
+from fv_vision.output import check_output_path
 
 from ..model import open_model
 from ..simulate import (

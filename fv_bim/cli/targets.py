@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from fv_vision._io import check_output_path, write_json
 from fv_vision.errors import FvError
+from fv_vision.output import check_output_path, write_json
 
 from ..model import open_model
-from ..targets import Targets, load_transform, target_points, targets_json
+from ..register import read_transform
+from ..targets import Targets, target_points, targets_json
 
 
 def parse_vector(text: str, option: str) -> tuple[float, float, float]:
@@ -85,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     toward = parse_vector(args.toward, "--toward") if args.toward else None
     if args.json:
         check_output_path(args.json, inputs=(args.model, args.transform))
-    transform = load_transform(args.transform) if args.transform else None
+    transform = read_transform(args.transform).matrix if args.transform else None
     model = open_model(args.model)
     targets = target_points(
         model,

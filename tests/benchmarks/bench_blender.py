@@ -126,7 +126,7 @@ def main() -> int:
         figures = {**batch(args.repeats), **panel(args.repeats)}
     import bpy
 
-    from fv_vision._io import write_json
+    from fv_vision.output import write_json
 
     figures |= {
         "repeats": args.repeats,

@@ -32,10 +32,10 @@ import numpy as np
 from scipy import ndimage
 
 from fv_vision import sim
-from fv_vision._io import write_json
 from fv_vision.camera import D455
 from fv_vision.errors import FvWarning
 from fv_vision.filters import spatial_filter, temporal_filter
+from fv_vision.output import write_json
 from fv_vision.plane import fit_plane, grow_plane
 
 RESULTS = Path(__file__).resolve().parent / "results" / "filters.json"

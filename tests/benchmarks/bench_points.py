@@ -32,7 +32,7 @@ import numpy as np
 
 from fv_bim.dread import geom_settings, trace_model
 from fv_bim.model import open_model
-from fv_vision._io import write_json
+from fv_vision.output import write_json
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED_IFC = REPO.parent / "shared" / "data" / "ifc"

@@ -1,0 +1,61 @@
+"""Plane geometry shared by the image side and the plan side: areas, normals, plane frames.
+
+One convention throughout: a 2-D loop's :func:`signed_area` is positive when it runs
+anticlockwise with x to the right and y up (the mathematical sense). In image coordinates
+(u right, v down) the same formula is positive for a loop that runs *clockwise on screen*.
+A 3-D loop's :func:`newell_normal` follows the right-hand rule. :func:`plane_axes` gives a
+plane two in-plane axes, x horizontal and y as near "up" as the plane allows, with
+``x × y = normal``, so a face drawn in them is seen from the side its normal points to.
+
+Example: a unit square in the ground plane, anticlockwise seen from above.
+
+    >>> square = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    >>> signed_area(square[:, :2]), newell_normal(square).tolist()
+    (1.0, [0.0, 0.0, 2.0])
+    >>> (plane_axes(np.array([0.0, -1.0, 0.0])).round(12) + 0.0).tolist()   # a wall facing -y
+    [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["signed_area", "newell_normal", "plane_axes", "UP"]
+
+#: The project frame's up (IFC's +z), the direction a plane frame's y leans to.
+UP = np.array([0.0, 0.0, 1.0])
+# A normal this close to vertical has no horizontal direction of its own.
+_VERTICAL = 1e-9
+
+
+def signed_area(loop: np.ndarray) -> float:
+    """The shoelace area of a closed loop (N, 2), in its unit squared; positive anticlockwise
+    (x right, y up), so positive *clockwise on screen* for image loops (u right, v down).
+
+    >>> signed_area(np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]]))
+    -1.0
+    """
+    x, y = np.asarray(loop, np.float64)[:, 0], np.asarray(loop, np.float64)[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def newell_normal(loop: np.ndarray) -> np.ndarray:
+    """Twice the vector area of a closed 3-D loop (M, 3): (3,) float64 along the loop's normal
+    by the right-hand rule, its length twice the loop's area. Subtract a point of the loop
+    first when it lies far from the origin (precision)."""
+    loop = np.asarray(loop, np.float64)
+    return np.cross(loop, np.roll(loop, -1, axis=0)).sum(axis=0)
+
+
+def plane_axes(normal: np.ndarray, *, up: np.ndarray = UP) -> np.ndarray:
+    """(2, 3) float64: unit in-plane axes x, y of the plane with unit ``normal``.
+
+    x is horizontal (``up × normal``), y completes ``x × y = normal``, so y points as near
+    ``up`` as the plane allows; for a horizontal plane x is the project's x axis.
+    """
+    normal = np.asarray(normal, np.float64)
+    x = np.cross(up, normal)
+    if np.linalg.norm(x) < _VERTICAL:
+        x = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+    x /= np.linalg.norm(x)
+    return np.vstack([x, np.cross(normal, x)])
