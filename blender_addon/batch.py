@@ -83,8 +83,15 @@ def check(args: argparse.Namespace) -> int:
     """Validate every output first, check, write the IFC and reports, then the scene."""
     import bpy
 
-    from fv_bim.check import check_files, check_tolerance, write_outputs
-    from fv_bim.cli.check import EXIT_FAILED, EXIT_PASSED, format_run, parse_length
+    from fv_bim.check import (
+        EXIT_FAILED,
+        EXIT_PASSED,
+        check_files,
+        check_tolerance,
+        parse_length,
+        write_outputs,
+    )
+    from fv_bim.report import format_run
     from fv_vision.errors import FvError
     from fv_vision.output import check_output_paths
 

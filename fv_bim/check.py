@@ -42,23 +42,63 @@ from .match import (
     pair_vertices,
     seen_face,
 )
-from .model import Model
-from .results import CheckRun, ElementCheck, Registration
+from .model import Model, whole_of
+from .results import CheckRun, ElementCheck, Registration, flatten_checks
 
 __all__ = [
     "check_capture",
     "check_files",
     "write_outputs",
     "check_tolerance",
+    "parse_length",
     "DEFAULT_TOLERANCE",
+    "EXIT_PASSED",
+    "EXIT_FAILED",
+    "EXIT_BAD_INPUT",
     "FRAME_CLASSES",
 ]
 
 DEFAULT_TOLERANCE = 0.02
+#: Exit statuses of a check (``fv check``, ``fv demo``, the Blender batch): every element
+#: passed, some did not, the input was bad.
+EXIT_PASSED, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 #: Below this overlap a member's measured outline is its whole frame's, not its own.
 MIN_MEMBER_OVERLAP = 0.5
 #: The element classes a seed's outline is matched against when no element is named.
 FRAME_CLASSES = ("IfcElementAssembly", "IfcWallElementedCase")
+
+
+#: A bare tolerance above this (metres) is taken for millimetres written without the unit.
+MAX_BARE_TOLERANCE = 0.5
+
+
+def parse_length(text: str, *, name: str = "--tolerance") -> float:
+    """A length in metres from ``"0.02"``, ``"20mm"``, ``"2 cm"`` or ``"0.02m"``.
+
+    A bare number above :data:`MAX_BARE_TOLERANCE` is refused as millimetres written without
+    the unit. ``name`` is the option or field the text came from, for the message.
+
+    >>> parse_length("20mm"), parse_length("0.02")
+    (0.02, 0.02)
+    """
+    value = text.strip().lower().replace(" ", "")
+    factor, unit = 1.0, ""
+    for suffix, scale in (("mm", 0.001), ("cm", 0.01), ("m", 1.0)):
+        if value.endswith(suffix):
+            value, factor, unit = value[: -len(suffix)], scale, suffix
+            break
+    try:
+        length = float(value) * factor
+    except ValueError:
+        raise FvError(
+            f"{name} {text!r}: expected a positive length such as 0.02 or 20mm."
+        ) from None
+    if not unit and length > MAX_BARE_TOLERANCE:
+        raise FvError(
+            f"{name} {text}: a bare number is metres, so this is {length:g} m; "
+            f"did you mean {value}mm?"
+        )
+    return length
 
 
 def check_tolerance(value: float, *, name: str = "tolerance") -> float:
@@ -98,7 +138,7 @@ def check_capture(
     context = _Context(model, capture, registration, depth, tolerance, checked_at)
     checks = [context.check_element(global_id) for global_id in dict.fromkeys(elements)]
     checks += [context.check_seed(tuple(seed)) for seed in dict.fromkeys(map(tuple, seeds))]
-    _refuse_twice(checks)
+    flatten_checks(checks)
     return CheckRun(
         model_path=str(model.path),
         capture_path=capture.source,
@@ -205,7 +245,7 @@ class _Context:
                 f"{1000 * match.offset:.0f} mm away, {100 * match.overlap:.0f}% overlap); "
                 "is the element built, in view and unobstructed?"
             )
-        whole = _whole_of(element)
+        whole = whole_of(element)
         if whole is not None and match.overlap < MIN_MEMBER_OVERLAP:
             raise ElementError(
                 f"{_label(element)}: its face grows into the face of {_label(whole)}, which "
@@ -312,25 +352,6 @@ class _Context:
 
     def _to_pixels(self, loop: np.ndarray) -> np.ndarray:
         return self.capture.intrinsics.project(self.registration.to_camera(loop))
-
-
-def _refuse_twice(checks: Sequence[ElementCheck]) -> None:
-    """One element gets one property set: refuse a run that would check one twice."""
-    seen: set[str] = set()
-    for item in (c for check in checks for c in (check, *check.members)):
-        if item.global_id in seen:
-            raise FvError(
-                f"{item.ifc_class} {item.global_id} would be checked twice (on its own and as a "
-                "member, or under two seeds); check an assembly or its members, not both."
-            )
-        seen.add(item.global_id)
-
-
-def _whole_of(element):
-    """The assembly or wall an element is aggregated or nested in, or None."""
-    for relation in (*getattr(element, "Decomposes", ()), *getattr(element, "Nests", ())):
-        return relation.RelatingObject
-    return None
 
 
 def _frame_elements(model: Model) -> list:

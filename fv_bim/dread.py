@@ -70,7 +70,7 @@ import numpy as np
 from fv_vision.errors import ElementError
 from fv_vision.geometry import signed_area
 
-from .model import Model, axis_placement_matrix, placement_matrix
+from .model import Model, axis_placement_matrix, parts_of, placement_matrix
 
 __all__ = [
     "points_json",
@@ -426,11 +426,7 @@ class _Tracer:
 
 
 def _no_body_reason(element) -> str:
-    parts = [
-        part
-        for rel in (*getattr(element, "IsDecomposedBy", ()), *getattr(element, "IsNestedBy", ()))
-        for part in rel.RelatedObjects
-    ]
+    parts = parts_of(element)
     if parts:
         return f"has no Body representation (its geometry is in its {len(parts)} parts)"
     return "has no Body representation"

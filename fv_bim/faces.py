@@ -47,6 +47,7 @@ from fv_vision.errors import ElementError, FvError, FvWarning
 from fv_vision.geometry import newell_normal, plane_axes
 
 from .dread import body_representation, trace_model
+from .model import parts_of
 
 __all__ = [
     "PlanarFace",
@@ -154,12 +155,7 @@ def frame_members(model, element) -> list:
     """
 
     def walk(entity, path: frozenset) -> list:
-        children = [
-            child
-            for relation in (*_inverse(entity, "IsDecomposedBy"), *_inverse(entity, "IsNestedBy"))
-            for child in relation.RelatedObjects
-            if child.id() not in path
-        ]
+        children = [child for child in parts_of(entity) if child.id() not in path]
         below = [part for child in children for part in walk(child, path | {child.id()})]
         if below:
             return below
@@ -167,10 +163,6 @@ def frame_members(model, element) -> list:
 
     parts = {part.id(): part for part in walk(element, frozenset({element.id()}))}
     return [parts[key] for key in sorted(parts)]
-
-
-def _inverse(entity, attribute: str) -> tuple:
-    return tuple(getattr(entity, attribute, None) or ())
 
 
 def planar_faces(

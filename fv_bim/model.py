@@ -45,6 +45,8 @@ __all__ = [
     "placement_matrix",
     "placement_chain",
     "axis_placement_matrix",
+    "parts_of",
+    "whole_of",
     "SCHEMAS",
 ]
 
@@ -106,6 +108,33 @@ def open_model(path: str | os.PathLike) -> Model:
         )
     unit_scale, unit_name = _length_unit(ifc, path)
     return Model(file=ifc, path=path, schema=ifc.schema, unit_scale=unit_scale, unit_name=unit_name)
+
+
+def parts_of(element) -> list:
+    """The element's direct parts: what it aggregates (IfcRelAggregates) and nests
+    (IfcRelNests), in relation order. An assembly's members, a wall's studs and plates.
+
+    This and :func:`whole_of` are the one walk of the aggregation tree; callers that go
+    deeper recurse on them.
+    """
+    return [
+        part
+        for relation in (
+            *(getattr(element, "IsDecomposedBy", None) or ()),
+            *(getattr(element, "IsNestedBy", None) or ()),
+        )
+        for part in relation.RelatedObjects
+    ]
+
+
+def whole_of(element):
+    """The element this one is aggregated or nested in (an assembly, a wall), or None."""
+    for relation in (
+        *(getattr(element, "Decomposes", None) or ()),
+        *(getattr(element, "Nests", None) or ()),
+    ):
+        return relation.RelatingObject
+    return None
 
 
 def placement_matrix(model: Model, product_or_placement) -> np.ndarray:

@@ -293,8 +293,10 @@ def read_transform(path: str | os.PathLike) -> Registration:
         raise RegistrationError(f"{path}: no such file; expected a transform JSON.")
     try:
         payload = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise RegistrationError(f"{path}: cannot be read as transform JSON ({error}).") from None
+    except OSError as error:
+        raise RegistrationError(f"{path}: cannot be read ({error.strerror}).") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise RegistrationError(f"{path}: is not JSON ({error}).") from None
     if isinstance(payload, list):
         payload = {"matrix": payload}
     if not isinstance(payload, dict) or "matrix" not in payload:

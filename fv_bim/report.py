@@ -34,7 +34,7 @@ from fv_vision.output import check_output_path, write_json, write_text
 from .report_html import render_html
 from .results import CheckRun
 
-__all__ = ["REPORT_VERSION", "report_json", "write_report_json", "write_report_html"]
+__all__ = ["REPORT_VERSION", "report_json", "format_run", "write_report_json", "write_report_html"]
 
 #: The version of the report JSON's layout (docs/report.md); raised when a key changes meaning.
 REPORT_VERSION = 1
@@ -97,3 +97,35 @@ def _check_finite(entry: dict, label: str) -> None:
         for number in values:
             if isinstance(number, float) and not math.isfinite(number):
                 raise FvError(f"report: {label} has {key} = {number}; expected a finite number.")
+
+
+def format_run(run: CheckRun) -> str:
+    """The result table for a terminal, millimetres, one row per checked element and measured
+    member, and the verdict line."""
+    tol_mm = 1000 * run.tolerance
+    reg = run.registration
+    lines = [
+        f"registration: {len(reg.residuals) - len(reg.rejected)} stakes, rms {1000 * reg.rms:.1f} mm"
+        + (f", rejected {', '.join(reg.rejected)}" if reg.rejected else ""),
+        "",
+        f"{'element':<44} {'Hausdorff':>9} {'mean':>6} {'RMS':>6} {'offset x, y, z (mm)':>22}  "
+        f"within {tol_mm:g} mm",
+    ]
+    for element in run.elements:
+        for check, indent in ((element, ""), *((m, "  ") for m in element.members)):
+            d = check.deviation
+            label = f"{indent}{check.ifc_class} {check.name or check.global_id}"[:44]
+            offset = " ".join(f"{1000 * c:6.1f}" for c in d.offset)
+            verdict = "yes" if d.within_tolerance else "NO"
+            lines.append(
+                f"{label:<44} {1000 * d.hausdorff:9.1f} {1000 * d.mean:6.1f} "
+                f"{1000 * d.rms:6.1f} {offset:>22}  {verdict}"
+            )
+    failed = [c for c in run.all_checks if not c.deviation.within_tolerance]
+    lines.append("")
+    lines.append(
+        "PASS: every checked element is within tolerance"
+        if not failed
+        else f"FAIL: {len(failed)} of {len(run.all_checks)} checked elements exceed {tol_mm:g} mm"
+    )
+    return "\n".join(lines)

@@ -43,7 +43,7 @@ import numpy as np
 from fv_vision.geometry import newell_normal, plane_axes
 from fv_vision.overlay import colourise_depth
 
-from .results import CheckRun, ElementCheck
+from .results import CheckRun, ElementCheck, deviation_state
 
 __all__ = ["render_html", "plan_view_svg", "depth_view_svg", "tolerance_colour", "COLOURS"]
 
@@ -99,11 +99,7 @@ def tolerance_colour(distance: float, tolerance: float) -> str:
         >>> [tolerance_colour(d, 0.02) for d in (0.02, 0.03, 0.05)] == list(COLOURS.values())
         True
     """
-    if distance <= tolerance:
-        return COLOURS["within"]
-    if distance <= 2 * tolerance:
-        return COLOURS["near"]
-    return COLOURS["beyond"]
+    return COLOURS[deviation_state(distance, tolerance)]
 
 
 def plan_view_svg(

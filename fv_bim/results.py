@@ -22,12 +22,26 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from fv_vision import transforms
+from fv_vision.errors import FvError
 
-__all__ = ["Registration", "Deviation", "ElementCheck", "CheckRun", "PSET_NAME", "PSET_LENGTHS"]
+__all__ = [
+    "Registration",
+    "Deviation",
+    "ElementCheck",
+    "CheckRun",
+    "PSET_NAME",
+    "PSET_LENGTHS",
+    "STATES",
+    "STATE_LABELS",
+    "deviation_state",
+    "flatten_checks",
+]
 
 PSET_NAME = "FV_AsBuiltDeviation"
 #: The property set's length properties (IfcLengthMeasure in project units), in DESIGN.md order.
@@ -41,6 +55,30 @@ PSET_LENGTHS = (
     "Tolerance",
     "RegistrationRMS",
 )
+
+
+#: How a deviation reads against its tolerance, in the legend's order; "unchecked" is for
+#: elements no check measured. The CLI table, the HTML report and the add-on all use these.
+STATES = ("within", "near", "beyond", "unchecked")
+STATE_LABELS = {
+    "within": "within tolerance",
+    "near": "up to twice the tolerance",
+    "beyond": "beyond twice the tolerance",
+    "unchecked": "not checked",
+}
+
+
+def deviation_state(distance: float, tolerance: float) -> str:
+    """ "within" (≤ tolerance), "near" (≤ 2 × tolerance) or "beyond"; both in metres.
+
+    >>> [deviation_state(h, 0.02) for h in (0.02, 0.03, 0.041)]
+    ['within', 'near', 'beyond']
+    """
+    if not (tolerance > 0 and math.isfinite(tolerance)):
+        raise FvError(f"tolerance is {tolerance!r}; expected a positive length in metres.")
+    if distance <= tolerance:
+        return "within"
+    return "near" if distance <= 2 * tolerance else "beyond"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -105,6 +143,11 @@ class Deviation:
     @property
     def within_tolerance(self) -> bool:
         return bool(self.hausdorff <= self.tolerance)
+
+    @property
+    def state(self) -> str:
+        """:func:`deviation_state` of the Hausdorff distance against the tolerance."""
+        return deviation_state(self.hausdorff, self.tolerance)
 
     def to_json(self) -> dict:
         """The property set's names and values (lengths in metres, time as ISO 8601)."""
@@ -178,8 +221,23 @@ class CheckRun:
     @property
     def all_checks(self) -> tuple[ElementCheck, ...]:
         """Every checked element, each assembly followed by its measured members."""
-        return tuple(c for element in self.elements for c in (element, *element.members))
+        return tuple(flatten_checks(self.elements))
 
     @property
     def passed(self) -> bool:
         return all(c.deviation.within_tolerance for c in self.all_checks)
+
+
+def flatten_checks(checks: Sequence[ElementCheck]) -> list[ElementCheck]:
+    """Each check followed by its members' checks; refused (:class:`FvError`) when one
+    element appears twice, since an element gets one property set."""
+    flat = [c for check in checks for c in (check, *check.members)]
+    seen: set[str] = set()
+    for item in flat:
+        if item.global_id in seen:
+            raise FvError(
+                f"{item.ifc_class} {item.global_id} would be checked twice (on its own and as a "
+                "member, or under two seeds); check an assembly or its members, not both."
+            )
+        seen.add(item.global_id)
+    return flat

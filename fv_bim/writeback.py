@@ -51,7 +51,7 @@ from fv_vision.errors import FvError, OutputError
 from fv_vision.output import atomic_path, check_output_path
 
 from .model import Model
-from .results import PSET_LENGTHS, PSET_NAME, Deviation, ElementCheck
+from .results import PSET_LENGTHS, PSET_NAME, Deviation, ElementCheck, flatten_checks
 
 __all__ = ["annotate", "write_deviations", "read_deviation", "pset_properties"]
 
@@ -91,7 +91,9 @@ def annotate(model: Model, checks: Sequence[ElementCheck]) -> list[ifcopenshell.
     so a refused call leaves the file as it was. Returns the property sets, in check order
     (each assembly followed by its members).
     """
-    flat = _flatten(checks)
+    flat = flatten_checks(checks)
+    if not flat:
+        raise FvError("write-back: no element checks were given; expected at least one.")
     elements = [model.by_guid(check.global_id) for check in flat]
     properties = [pset_properties(model, check.deviation, label=check.global_id) for check in flat]
     return [
@@ -152,20 +154,6 @@ def read_deviation(model: Model, global_id: str) -> dict | None:
         if values.get(name) is not None:
             values[name] = _metres(values[name], model)
     return values
-
-
-def _flatten(checks: Sequence[ElementCheck]) -> list[ElementCheck]:
-    flat = [c for check in checks for c in (check, *check.members)]
-    if not flat:
-        raise FvError("write-back: no element checks were given; expected at least one.")
-    seen: set[str] = set()
-    for check in flat:
-        if check.global_id in seen:
-            raise FvError(
-                f"write-back: element {check.global_id!r} is checked twice; expected once."
-            )
-        seen.add(check.global_id)
-    return flat
 
 
 def _put_pset(model: Model, element, properties: dict) -> ifcopenshell.entity_instance:

@@ -48,7 +48,7 @@ def check_transform(
     except (TypeError, ValueError):
         raise error(f"{name}: is not a 4x4 array of numbers.") from None
     if array.shape != (4, 4) or not np.isfinite(array).all():
-        raise error(f"{name}: has shape {array.shape}; expected a finite 4x4 matrix.")
+        raise error(f"{name}: is not a 4x4 matrix of finite numbers (shape {array.shape}).")
     if not np.allclose(array[3], [0.0, 0.0, 0.0, 1.0], atol=1e-12):
         raise error(f"{name}: the last row is {array[3].tolist()}; expected [0, 0, 0, 1].")
     linear = array[:3, :3]

@@ -434,7 +434,7 @@ def test_result_is_a_d455_capture_with_its_truth():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"pose": np.eye(3)}, "pose has shape"),
+        ({"pose": np.eye(3)}, "pose (local -> camera): is not a 4x4"),
         ({"pose": np.diag([2.0, 1.0, 1.0, 1.0])}, "pose is not a rigid transform"),
         ({"frames": 0}, "frames is 0"),
         ({"wall_distance": -1.0}, "wall_distance is -1.0"),
@@ -561,7 +561,7 @@ def test_targets_hidden_outside_behind_or_in_shadow_say_why():
         ({"solids": [(sim.paper_frame("square"),)]}, r"solids\[0\] has 1 items"),
         (
             {"solids": [(sim.paper_frame("square"), np.eye(4))] * 2 + [(board(1, 1), np.eye(3))]},
-            r"solids\[2\] pose has shape",
+            r"solids\[2\] pose \(local -> camera\): is not a 4x4",
         ),
     ],
 )

@@ -4,36 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from fv_vision.errors import FvError
 from fv_vision.output import check_output_paths
 
 from .extract import parse_seed
-
-EXIT_PASSED, EXIT_FAILED = 0, 1
-#: A bare tolerance above this (metres) is taken for millimetres written without the unit.
-MAX_BARE_TOLERANCE = 0.5
-
-
-def parse_length(text: str) -> float:
-    """A length in metres from ``"0.02"``, ``"20mm"``, ``"2 cm"`` or ``"0.02m"``."""
-    value = text.strip().lower().replace(" ", "")
-    factor, unit = 1.0, ""
-    for suffix, scale in (("mm", 0.001), ("cm", 0.01), ("m", 1.0)):
-        if value.endswith(suffix):
-            value, factor, unit = value[: -len(suffix)], scale, suffix
-            break
-    try:
-        length = float(value) * factor
-    except ValueError:
-        raise FvError(
-            f"--tolerance {text!r}: expected a positive length such as 0.02 or 20mm."
-        ) from None
-    if not unit and length > MAX_BARE_TOLERANCE:
-        raise FvError(
-            f"--tolerance {text}: a bare number is metres, so this is {length:g} m; "
-            f"did you mean {value}mm?"
-        )
-    return length
 
 
 def add_parser(subparsers) -> None:
@@ -86,7 +59,15 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fv_bim.check import check_files, check_tolerance, write_outputs
+    from ..check import (
+        EXIT_FAILED,
+        EXIT_PASSED,
+        check_files,
+        check_tolerance,
+        parse_length,
+        write_outputs,
+    )
+    from ..report import format_run
 
     tolerance = check_tolerance(parse_length(args.tolerance), name="--tolerance")
     seeds = [parse_seed(text) for text in args.seed or ()]
@@ -109,34 +90,3 @@ def run(args: argparse.Namespace) -> int:
     written = ", ".join(outputs)
     print(f"wrote {written}")
     return EXIT_PASSED if run_.passed else EXIT_FAILED
-
-
-def format_run(run) -> str:
-    """The result table, millimetres, one row per checked element and measured member."""
-    tol_mm = 1000 * run.tolerance
-    reg = run.registration
-    lines = [
-        f"registration: {len(reg.residuals) - len(reg.rejected)} stakes, rms {1000 * reg.rms:.1f} mm"
-        + (f", rejected {', '.join(reg.rejected)}" if reg.rejected else ""),
-        "",
-        f"{'element':<44} {'Hausdorff':>9} {'mean':>6} {'RMS':>6} {'offset x, y, z (mm)':>22}  "
-        f"within {tol_mm:g} mm",
-    ]
-    for element in run.elements:
-        for check, indent in ((element, ""), *((m, "  ") for m in element.members)):
-            d = check.deviation
-            label = f"{indent}{check.ifc_class} {check.name or check.global_id}"[:44]
-            offset = " ".join(f"{1000 * c:6.1f}" for c in d.offset)
-            verdict = "yes" if d.within_tolerance else "NO"
-            lines.append(
-                f"{label:<44} {1000 * d.hausdorff:9.1f} {1000 * d.mean:6.1f} "
-                f"{1000 * d.rms:6.1f} {offset:>22}  {verdict}"
-            )
-    failed = [c for c in run.all_checks if not c.deviation.within_tolerance]
-    lines.append("")
-    lines.append(
-        "PASS: every checked element is within tolerance"
-        if not failed
-        else f"FAIL: {len(failed)} of {len(run.all_checks)} checked elements exceed {tol_mm:g} mm"
-    )
-    return "\n".join(lines)

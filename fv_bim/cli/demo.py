@@ -42,7 +42,7 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from fv_bim.check import check_files, write_outputs
 
-    from .check import format_run
+    from ..report import format_run
 
     samples = Path(args.samples)
     manifest_path = samples / "manifest.json"
