@@ -168,24 +168,24 @@ def check_files(
     without it, from the model's ``IfcAnnotation`` stakes. Nothing is written; returns the
     model (to write the deviations into) and the run.
     """
-    from fv_vision.camera import sensor_for_device
     from fv_vision.capture import load_capture
 
     from .model import open_model
-    from .register import register
-    from .stakes import observe, read_observations, read_stakes, stakes_from_model
+    from .register import register_capture
 
     tolerance = check_tolerance(tolerance)
     model = open_model(model_path)
     capture = load_capture(capture_path)
-    if stakes_path:
-        stakes = read_stakes(stakes_path, crs=stakes_crs, model=model)
-    else:
-        stakes = stakes_from_model(model)
     depth = filter_capture(capture)
-    sensor = sensor_for_device(capture.device)
-    observed = observe(read_observations(obs_path), depth, capture.intrinsics, sensor=sensor)
-    registration = register(observed, stakes, similarity=similarity)
+    registration = register_capture(
+        model,
+        capture,
+        depth=depth,
+        obs_path=obs_path,
+        stakes_path=stakes_path,
+        stakes_crs=stakes_crs,
+        similarity=similarity,
+    )
     run = check_capture(
         model,
         capture,

@@ -39,7 +39,7 @@ from fv_vision.transforms import check_transform
 
 from .results import Registration
 
-__all__ = ["RegistrationError", "register", "read_transform", "DEFAULT_MAX_RMS"]
+__all__ = ["register", "register_capture", "read_transform", "DEFAULT_MAX_RMS"]
 
 #: The registration RMS, metres, above which :func:`register` refuses the fit.
 DEFAULT_MAX_RMS = 0.02
@@ -120,6 +120,44 @@ def register(
         rejected=tuple(rejected),
         scale=scale,
     )
+
+
+def register_capture(
+    model,
+    capture,
+    *,
+    obs_path: str | os.PathLike,
+    stakes_path: str | os.PathLike | None = None,
+    stakes_crs: str = "project",
+    depth: np.ndarray | None = None,
+    similarity: bool = False,
+    max_rms: float = DEFAULT_MAX_RMS,
+) -> Registration:
+    """Register ``capture`` into the project frame: the surveyed stakes (a stakes CSV, or
+    without one ``model``'s stake annotations; ``model`` may be None with a project-frame
+    CSV), their observations in the capture deprojected on the filtered ``depth`` ((H, W)
+    float64 metres, NaN = no data; filtered here when None) with the capture's noise model,
+    and :func:`register`. The one way ``fv check``, ``fv register`` and the add-on register
+    a capture.
+    """
+    from fv_vision.camera import sensor_for_device
+    from fv_vision.filters import filter_capture
+
+    from .stakes import observe, read_observations, read_stakes, stakes_from_model
+
+    if depth is None:
+        depth = filter_capture(capture)
+    if stakes_path:
+        surveyed = read_stakes(stakes_path, crs=stakes_crs, model=model)
+    else:
+        surveyed = stakes_from_model(model)
+    observed = observe(
+        read_observations(obs_path),
+        depth,
+        capture.intrinsics,
+        sensor=sensor_for_device(capture.device),
+    )
+    return register(observed, surveyed, similarity=similarity, max_rms=max_rms)
 
 
 def _positive(value: float, name: str) -> float:

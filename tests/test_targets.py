@@ -187,7 +187,10 @@ def _run(capsys, *argv: str) -> tuple[int, str, str]:
         (["--element", SQUARE_GUID, "--spacing", "0"], "--spacing"),
         (["--element", SQUARE_GUID, "--edge", "-1"], "--edge"),
         (["--element", SQUARE_GUID, "--toward", "1,2"], "--toward"),
-        (["--element", SQUARE_GUID, "--transform", "missing.json"], "no such file; expected a transform JSON"),
+        (
+            ["--element", SQUARE_GUID, "--transform", "missing.json"],
+            "no such file; expected a transform JSON",
+        ),
     ],
 )
 def test_cli_bad_input_is_one_sentence_and_exit_2(capsys, argv, message):
