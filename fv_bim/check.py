@@ -320,6 +320,9 @@ class _Context:
                         next(f.loops for f in face.group.faces if f.member == member_id)
                     ),
                     seed=extraction.outline.seed,
+                    region=extraction.region.mask,
+                    face_origin=face.origin,
+                    face_axes=face.axes,
                 )
             )
         outline = extraction.outline
@@ -335,6 +338,9 @@ class _Context:
             planned_px=tuple(self._to_pixels(loop) for loop in planned_loops),
             measured_px=(outline.outer_px, *outline.holes_px),
             seed=outline.seed,
+            region=extraction.region.mask,
+            face_origin=face.origin,
+            face_axes=face.axes,
             members=tuple(members),
         )
 

@@ -40,7 +40,6 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from fv_vision.geometry import newell_normal, plane_axes
 from fv_vision.overlay import colourise_depth
 
 from .results import CheckRun, ElementCheck, deviation_state
@@ -71,10 +70,7 @@ def render_html(run: CheckRun, *, inputs: tuple = ()) -> str:
     checks = run.all_checks
     within = sum(c.deviation.within_tolerance for c in checks)
     depth_rgb = colourise_depth(np.asarray(run.depth, np.float64))
-    camera = np.asarray(run.registration.matrix, np.float64)[:3, 3]
-    sections = [
-        _element_section(element, depth_rgb, camera, run.tolerance) for element in run.elements
-    ]
+    sections = [_element_section(element, depth_rgb, run.tolerance) for element in run.elements]
     files = [
         str(p) for p in dict.fromkeys((run.model_path, run.capture_path, *inputs)) if p is not None
     ]
@@ -102,21 +98,17 @@ def tolerance_colour(distance: float, tolerance: float) -> str:
     return COLOURS[deviation_state(distance, tolerance)]
 
 
-def plan_view_svg(
-    check: ElementCheck, *, tolerance: float, toward: np.ndarray | None = None
-) -> str:
+def plan_view_svg(check: ElementCheck, *, tolerance: float) -> str:
     """Inline SVG: the planned face and the as-built outline with the deviation at each vertex.
 
-    The 2-D frame is the planned face's plane (fitted to the planned outer loop, else to the
-    planned vertices), x horizontal and y up as seen from ``toward`` ((3,) a point on the
-    camera's side, metres, project frame; by default the side the loop's winding faces).
-    Distances are full 3-D distances; arrows show their in-plane part. Returns "" when the
-    check has fewer than three planned points.
+    The 2-D frame is the check's planned-face frame (``face_origin``, ``face_axes``: x
+    horizontal, y up, seen from the camera). Distances are full 3-D distances; arrows show
+    their in-plane part. Returns "" when the check has no face frame or fewer than three
+    planned points.
     """
-    frame = _plane_frame(check, toward)
-    if frame is None:
+    if check.face_axes is None or len(check.planned) < 3:
         return ""
-    origin, axes = frame
+    origin, axes = check.face_origin, check.face_axes
     flat = lambda points: (np.asarray(points, np.float64).reshape(-1, 3) - origin) @ axes.T  # noqa: E731
     planned_loops = [flat(loop) for loop in check.planned_loops]
     measured_loops = [flat(loop) for loop in check.measured_loops]
@@ -304,7 +296,7 @@ def depth_view_svg(check: ElementCheck, depth_rgb: np.ndarray) -> str:
     )
 
 
-def _element_section(element: ElementCheck, depth_rgb, camera, tolerance: float) -> str:
+def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
     moved = [m for m in element.members if not m.deviation.within_tolerance]
     ok = element.deviation.within_tolerance and not moved
     own = "within" if element.deviation.within_tolerance else "beyond"
@@ -312,7 +304,7 @@ def _element_section(element: ElementCheck, depth_rgb, camera, tolerance: float)
         note = "Members beyond the tolerance: " + ", ".join(_e(_label(m)) for m in moved) + "."
     else:
         note = "All measured members within the tolerance." if element.members else ""
-    plan = plan_view_svg(element, tolerance=tolerance, toward=camera)
+    plan = plan_view_svg(element, tolerance=tolerance)
     plan_figure = (
         f'<figure style="width:{_svg_width(plan)}px">{plan}<figcaption>Plan view seen from the '
         "camera: planned face "
@@ -421,27 +413,6 @@ def _registration(run: CheckRun) -> str:
         f'over the stakes used.</p><table class="stakes"><thead><tr><th>Stake</th>'
         f"<th>Residual mm</th><th></th><th></th></tr></thead><tbody>{''.join(rows)}</tbody></table>"
     )
-
-
-def _plane_frame(check: ElementCheck, toward) -> tuple[np.ndarray, np.ndarray] | None:
-    """(origin (3,), axes (2, 3)) of the planned face; x horizontal, y up where possible."""
-    loop = np.asarray(check.planned_loops[0], np.float64) if check.planned_loops else None
-    points = np.asarray(check.planned, np.float64).reshape(-1, 3)
-    if loop is not None and len(loop) >= 3:
-        centre = loop.mean(axis=0)
-        normal = newell_normal(loop - centre)
-    elif len(points) >= 3:
-        centre = points.mean(axis=0)
-        normal = np.linalg.svd(points - centre)[2][2]
-    else:
-        return None
-    length = np.linalg.norm(normal)
-    if length < 1e-12:
-        return None
-    normal = normal / length
-    if toward is not None and normal @ (np.asarray(toward, np.float64) - centre) < 0:
-        normal = -normal
-    return centre, plane_axes(normal)
 
 
 def _exaggeration(longest: float, span: float) -> int:

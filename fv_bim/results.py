@@ -191,6 +191,9 @@ class ElementCheck:
     planned_px: tuple[np.ndarray, ...] = ()
     measured_px: tuple[np.ndarray, ...] = ()
     seed: tuple[int, int] | None = None
+    region: np.ndarray | None = None
+    face_origin: np.ndarray | None = None
+    face_axes: np.ndarray | None = None
     members: tuple[ElementCheck, ...] = ()
 
     def to_json(self) -> dict:

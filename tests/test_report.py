@@ -123,6 +123,8 @@ def frame_run(
                 deviation(on_face, member_measured, tolerance),
                 planned=on_face,
                 measured=member_measured,
+                face_origin=face.origin,
+                face_axes=face.axes,
             )
         )
     seed = tuple(
@@ -141,6 +143,8 @@ def frame_run(
         planned_px=pixels(planned_loops),
         measured_px=pixels(measured_loops),
         seed=seed,
+        face_origin=face.origin,
+        face_axes=face.axes,
         members=tuple(members),
     )
     depth = scene.capture.depth[0] * scene.capture.depth_scale

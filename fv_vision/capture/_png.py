@@ -1,0 +1,99 @@
+"""Captures as a folder of 16-bit depth PNGs with an ``intrinsics.json``."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import CaptureError
+from ._capture import INTRINSICS_JSON, Capture, make_intrinsics
+
+
+def load_png_folder(folder: Path, limit: int | None) -> Capture:
+    meta = _read_intrinsics_json(folder / INTRINSICS_JSON)
+    pngs = sorted((p for p in folder.iterdir() if p.suffix.lower() == ".png"), key=_natural_key)
+    if not pngs:
+        raise CaptureError(f"{folder}: the folder has no .png files; expected 16-bit depth PNGs.")
+    frames = [_read_depth_png(png) for png in pngs[:limit]]
+    first = frames[0].shape
+    for png, frame in zip(pngs, frames, strict=False):
+        if frame.shape != first:
+            raise CaptureError(
+                f"{png}: the image is {frame.shape[1]}x{frame.shape[0]} but {pngs[0].name} is "
+                f"{first[1]}x{first[0]}; expected depth PNGs of one size."
+            )
+    height, width = first
+    declared = (meta.get("width", width), meta.get("height", height))
+    if declared != (width, height):
+        raise CaptureError(
+            f"{folder / INTRINSICS_JSON}: the intrinsics are for {declared[0]}x{declared[1]} but "
+            f"the PNGs are {width}x{height}; expected intrinsics for this image size."
+        )
+    coeffs = tuple(meta.get("coeffs", (0.0,) * 5))
+    cam = make_intrinsics(
+        folder / INTRINSICS_JSON, width=width, height=height,
+        fx=meta["fx"], fy=meta["fy"], ppx=meta["ppx"], ppy=meta["ppy"],
+        model=meta.get("model", "brown_conrady" if any(coeffs) else "none"), coeffs=coeffs,
+    )  # fmt: skip
+    return Capture(
+        depth=np.stack(frames),
+        depth_scale=meta["depth_scale"],
+        intrinsics=cam,
+        device=meta.get("device"),
+        source=str(folder),
+    )
+
+
+def _read_intrinsics_json(path: Path) -> dict:
+    if not path.is_file():
+        raise CaptureError(
+            f"{path.parent}: the folder has no {INTRINSICS_JSON}; expected one with fx, fy, ppx, "
+            "ppy and depth_scale beside the depth PNGs."
+        )
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CaptureError(f"{path}: cannot be read as JSON ({error}).") from None
+    if not isinstance(meta, dict):
+        raise CaptureError(f"{path}: expected a JSON object with fx, fy, ppx, ppy and depth_scale.")
+    for key in ("fx", "fy", "ppx", "ppy", "depth_scale"):
+        if not _is_number(meta.get(key)):
+            raise CaptureError(f"{path}: {key!r} is {meta.get(key)!r}; expected a number.")
+        meta[key] = float(meta[key])
+    for key in ("width", "height"):
+        if key in meta and not (isinstance(meta[key], int) and not isinstance(meta[key], bool)):
+            raise CaptureError(f"{path}: {key!r} is {meta[key]!r}; expected an integer (pixels).")
+    coeffs = meta.get("coeffs", [0.0] * 5)
+    if not (isinstance(coeffs, list) and len(coeffs) == 5 and all(map(_is_number, coeffs))):
+        raise CaptureError(f"{path}: 'coeffs' is {coeffs!r}; expected a list of 5 numbers.")
+    for key in ("model", "device"):
+        if key in meta and not isinstance(meta[key], str):
+            raise CaptureError(f"{path}: {key!r} is {meta[key]!r}; expected text.")
+    return meta
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value)
+
+
+def _natural_key(path: Path) -> list:
+    # Numbers in names compare as numbers, so frame_2.png comes before frame_10.png.
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
+def _read_depth_png(path: Path) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise CaptureError(f"{path}: cannot be read as a PNG image; expected a 16-bit depth PNG.")
+    if image.dtype != np.uint16 or image.ndim != 2:
+        channels = 1 if image.ndim == 2 else image.shape[2]
+        bits = image.dtype.itemsize * 8
+        raise CaptureError(
+            f"{path}: the image is {bits}-bit with {channels} channel(s); expected a 16-bit "
+            "single-channel depth PNG."
+        )
+    return image
