@@ -24,8 +24,6 @@ import os
 import sys
 from pathlib import Path
 
-EXIT_INPUT = 2
-
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -66,17 +64,18 @@ def script_args(argv: list[str]) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
+    from fv_bim.check import EXIT_BAD_INPUT
     from fv_vision.errors import FvError
 
     try:
         args = parser().parse_args(argv)
     except SystemExit as stop:
-        return EXIT_INPUT if stop.code else 0
+        return EXIT_BAD_INPUT if stop.code else 0
     try:
         return check(args)
     except FvError as error:
         print(f"batch.py: {error}", file=sys.stderr)
-        return EXIT_INPUT
+        return EXIT_BAD_INPUT
 
 
 def check(args: argparse.Namespace) -> int:
@@ -129,9 +128,11 @@ def check(args: argparse.Namespace) -> int:
 
 
 def _scene(bpy, addon, model, run, args, inputs) -> None:
+    """The check's scene through the add-on's own steps: the plan placed and shown, the run
+    cached in the panel and shown (colours, outlines, planes, camera), then rendered/saved."""
     from fv_vision.capture import load_capture
 
-    core, tool, operators = addon.core, addon.tool, addon.operators
+    core, tool = (importlib.import_module(f"{addon.__name__}.{name}") for name in ("core", "tool"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     _register(addon)
     scene = bpy.context.scene
@@ -145,20 +146,20 @@ def _scene(bpy, addon, model, run, args, inputs) -> None:
         run.registration,
         run,
     )
-    transform = tool.origin_transform(core.scene_origin(model))
-    props.set_transform(transform)
-    props.model_path, props.model_label = str(Path(args.model).resolve()), model.path.name
+    props.model_path = str(Path(args.model).resolve())
     props.capture_path, props.obs_path = (
         str(Path(args.capture).resolve()),
         str(Path(args.obs).resolve()),
     )
     props.stakes_path = str(Path(args.stakes).resolve()) if args.stakes else ""
-    props.capture_frames = capture.depth.shape[0]
-    props.capture_height, props.capture_width = capture.intrinsics.shape
-    props.registered, props.registration_rms = True, run.registration.rms
+    plan, blender_scene = tool.StandalonePlan(scene, args.model), tool.BlenderScene(scene)
+    core.place_plan(session, plan, blender_scene)
+    props.cache_plan(plan)
+    props.cache_capture(capture)
+    props.cache_registration(run.registration)
     props.tolerance = run.tolerance
-    tool.build_plan(scene, model, transform)
-    shown = operators.show_check(scene, session)
+    props.cache_run(run)
+    shown = core.show_check(session, plan, blender_scene)
     if args.render:
         tool.render(
             scene, shown["camera"], args.render, engine=args.engine, width=args.width, inputs=inputs
@@ -167,7 +168,7 @@ def _scene(bpy, addon, model, run, args, inputs) -> None:
         width, height = shown["camera"]["resolution"]
         camera = tool.overview_camera(
             scene,
-            list(operators.plan_objects().values()),
+            list(plan.get_objects(model).values()),
             toward=shown["camera"].matrix_world.translation,
             aspect=height / width,
         )

@@ -1,9 +1,24 @@
-"""What the add-on does, without Blender: a check session over the FrameVision library.
+"""What the add-on does, without Blender: the panel's steps over the FrameVision library.
 
-The panel's steps — open the model (or take Bonsai's), load the capture, register with the
-stakes, check elements, write the deviation, trace points — are each one call into
-``fv_bim`` / ``fv_vision`` held together by a :class:`Session`. Nothing here imports ``bpy``,
-so it is tested without Blender; ``tool.py`` turns the results into Blender objects.
+Bonsai's split. Each function here is a few lines of pseudocode that receives its *tools* as
+arguments: a :class:`Plan` (where the model comes from — a standalone IFC file the add-on
+opens, or Bonsai's live project — and which objects show its elements) and a :class:`Scene`
+(the Blender objects the add-on makes: colours, outlines, points, the camera). ``tool.py``
+implements both for Blender and Bonsai; the tests pass plain fakes. Nothing here imports
+``bpy``, so all of it is tested where Blender is not installed.
+
+The check's data is a :class:`Session`: the model, the capture and its filtered depth, the
+registration, the last run and the last planned points, each step one call into ``fv_bim`` /
+``fv_vision``.
+
+Where the session lives. A session holds an ifcopenshell file, a capture of up to hundreds of
+megabytes and the run's arrays, none of which a Blender property can store, so it is a runtime
+object: one per scene, kept by ``tool.session(scene)`` under the scene's ``session_uid``
+(stable across renames) while Blender runs, and dropped when a file is loaded or the add-on is
+unregistered. What the panel draws is cached in the Scene's PropertyGroup instead (``props``),
+so it is saved with the .blend and ``draw()`` never needs the session. This is the pattern of
+Bonsai's own ``IfcStore``, which holds the open IFC file outside Blender's data for the same
+reason.
 
 Scene frame: Blender shows project coordinates (metres) minus a *scene origin*, because
 Blender stores float32 (a model 1,000 km out would lose its millimetres). Without Bonsai the
@@ -13,9 +28,10 @@ float64 and are moved into the scene frame with :func:`to_scene` before Blender 
 
 Example: the square sample frame checked from its capture.
 
+    >>> from fv_bim.model import open_model
     >>> from fv_samples import sample_path
     >>> session = Session()
-    >>> session.open_model(sample_path("square_extrusion.ifc")).schema
+    >>> session.use_model(open_model(sample_path("square_extrusion.ifc"))).schema
     'IFC4'
     >>> session.load_capture(sample_path("captures/square_ok.npz")).shape
     (480, 848)
@@ -33,76 +49,297 @@ import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 __all__ = [
+    "Plan",
+    "Scene",
     "Session",
-    "STATES",
-    "STATE_COLOURS",
-    "STATE_LABELS",
-    "deviation_state",
+    "PointRow",
+    "STATE_COLORS",
+    "FAR",
+    "open_plan",
+    "place_plan",
+    "check_elements",
+    "show_check",
+    "show_dread_points",
+    "show_targets",
+    "export_points",
+    "export_targets",
+    "chosen_elements",
+    "with_parts",
     "element_states",
     "scene_origin",
+    "origin_transform",
     "to_scene",
     "camera_pose",
     "camera_lens",
     "plane_points",
     "model_from_file",
-    "FAR",
 ]
 
-#: The colour states of planned elements, in the legend's order.
-STATES = ("within", "amber", "beyond", "unchecked")
-#: RGBA, linear: within tolerance green, up to twice amber, beyond red, not checked grey.
-STATE_COLOURS = {
+#: RGBA, linear, for each of the library's states (``fv_bim.results.STATES``): within
+#: tolerance green, near (up to twice) amber, beyond red, not checked grey.
+STATE_COLORS = {
     "within": (0.05, 0.60, 0.10, 1.0),
-    "amber": (1.00, 0.45, 0.00, 1.0),
+    "near": (1.00, 0.45, 0.00, 1.0),
     "beyond": (0.80, 0.03, 0.03, 1.0),
     "unchecked": (0.45, 0.45, 0.45, 1.0),
-}
-STATE_LABELS = {
-    "within": "within tolerance",
-    "amber": "up to twice the tolerance",
-    "beyond": "beyond twice the tolerance",
-    "unchecked": "not checked",
 }
 #: Beyond this distance from the project origin (metres) the scene gets its own origin:
 #: float32 resolves about 0.06 mm at 1 km, 1 mm only up to about 16 km.
 FAR = 1000.0
 
 
-def deviation_state(hausdorff: float, tolerance: float) -> str:
-    """ "within" (≤ tolerance), "amber" (≤ 2 × tolerance) or "beyond"; metres.
+class Plan(Protocol):
+    """Where the model comes from and which objects show its elements.
+
+    ``tool.StandalonePlan`` opens the IFC file itself and builds its objects;
+    ``tool.BonsaiPlan`` takes Bonsai's live project and Bonsai's objects. ``live`` is True for
+    Bonsai's: its objects' materials are the IFC's styles, so only their colour is changed.
+    """
+
+    live: bool
+
+    def get_path(self) -> str:
+        """The plan's IFC path (absolute; what is never overwritten)."""
+
+    def get_label(self) -> str:
+        """What the panel calls the plan: the file name, or "Bonsai project"."""
+
+    def get_model(self):
+        """The plan's :class:`fv_bim.model.Model` (opened, or Bonsai's own file; not a copy)."""
+
+    def get_transform(self, model) -> np.ndarray:
+        """(4, 4) float64 project → scene transform (metres) for ``model``."""
+
+    def show(self, model, transform: np.ndarray) -> dict:
+        """Make sure ``model``'s elements are shown; GlobalId → object."""
+
+    def get_objects(self, model) -> dict:
+        """GlobalId → the object showing each of ``model``'s elements."""
+
+    def get_element(self, obj) -> str | None:
+        """The GlobalId of the element behind ``obj``, or None."""
+
+
+class Scene(Protocol):
+    """The Blender objects the add-on makes in the scene, and the scene's transform.
+
+    Points and loops given to it are already in the scene frame (see :func:`to_scene`).
+    Layers: "as-built" (outlines, plane points, camera; cleared for each check) and "points"
+    (D-READ and target points; a point set replaces the one of the same name).
+    """
+
+    def get_transform(self) -> np.ndarray:
+        """(4, 4) float64 project → scene (identity until a plan is placed)."""
+
+    def set_transform(self, transform: np.ndarray) -> None: ...
+
+    def color_objects(self, objects: dict, states: dict, *, materials: bool) -> None:
+        """Colour each GlobalId's object by its state (missing: "unchecked"); with
+        ``materials`` also give it the state's material."""
+
+    def clear(self, layer: str) -> None: ...
+
+    def show_outline(self, name: str, loops: Sequence[np.ndarray]):
+        """A closed wire per (K, 3) loop, in the "as-built" layer."""
+
+    def show_points(self, name: str, points: np.ndarray, *, kind: str):
+        """A point object at (N, 3) ``points``; kind "plane" (in "as-built"), "dread" or
+        "target" (in "points")."""
+
+    def show_camera(self, matrix: np.ndarray, lens: dict):
+        """A camera at the (4, 4) world ``matrix`` with :func:`camera_lens`'s settings."""
+
+
+class PointRow(NamedTuple):
+    """One planned point as the panel lists it; ``trace`` for D-READ points only."""
+
+    element: str
+    member: str
+    index: int
+    label: str
+    trace: str | None = None
+
+
+# --- the panel's steps --------------------------------------------------------------------
+
+
+def open_plan(session: Session, plan: Plan, scene: Scene) -> dict:
+    """Start ``session`` on the plan's model and show it; GlobalId → object."""
+    session.use_model(plan.get_model())
+    return place_plan(session, plan, scene)
+
+
+def place_plan(session: Session, plan: Plan, scene: Scene) -> dict:
+    """Give the scene the plan's transform and show the session's model through it."""
+    transform = plan.get_transform(session.model)
+    scene.set_transform(transform)
+    return plan.show(session.model, transform)
+
+
+def check_elements(
+    session: Session, plan: Plan, scene: Scene, elements: Sequence[str], *, tolerance: float
+):
+    """Check ``elements`` (GlobalIds) against the plan and show the result."""
+    run = session.check(elements, tolerance=tolerance)
+    show_check(session, plan, scene)
+    return run
+
+
+def show_check(session: Session, plan: Plan, scene: Scene, *, plane: bool = True) -> dict:
+    """Colour the plan by ``session.run``'s deviations; show the as-built outlines, the
+    measured planes' points (with ``plane``) and the camera at the registered pose.
+
+    Returns {"outlines": [...], "planes": [...], "camera": obj}.
+    """
+    session.need("run")
+    run, transform = session.run, scene.get_transform()
+    states = element_states(session.model, run)
+    scene.color_objects(plan.get_objects(session.model), states, materials=not plan.live)
+    scene.clear("as-built")
+    shown = {"outlines": [], "planes": []}
+    for check in run.elements:
+        label = check.name or check.global_id
+        loops = [to_scene(transform, loop) for loop in check.measured_loops]
+        shown["outlines"].append(scene.show_outline(f"FV as-built {label}", loops))
+        if plane and check.region is not None:
+            points = plane_points(
+                session.capture, session.depth, session.registration, check.region
+            )
+            shown["planes"].append(
+                scene.show_points(f"FV plane {label}", to_scene(transform, points), kind="plane")
+            )
+    pose = transform @ camera_pose(session.registration)
+    shown["camera"] = scene.show_camera(pose, camera_lens(session.capture.intrinsics))
+    return shown
+
+
+def show_dread_points(session: Session, scene: Scene, elements: Sequence[str]) -> list[PointRow]:
+    """Trace the D-READ points of ``elements`` (an assembly: its parts) and show them;
+    returns the panel's rows, one per point."""
+    traced = session.trace(with_parts(session.model, elements))
+    points = _stack([e.points for e in traced])
+    scene.show_points("FV D-READ points", to_scene(scene.get_transform(), points), kind="dread")
+    return [
+        PointRow(
+            element.global_id,
+            element.name or "",
+            index,
+            f"{element.name or element.global_id} #{index}",
+            " < ".join(f"#{step} {kind}" for step, kind in chain),
+        )
+        for element in traced
+        for index, chain in enumerate(element.traces)
+    ]
+
+
+def show_targets(
+    session: Session, scene: Scene, elements: Sequence[str], *, spacing: float
+) -> list[PointRow]:
+    """Lay out robot targets along the members of ``elements`` (frames) and show them;
+    returns the panel's rows, one per target."""
+    found = session.target_points(elements, spacing=spacing)
+    points = _stack([t.positions for t in found])
+    scene.show_points("FV targets", to_scene(scene.get_transform(), points), kind="target")
+    return [
+        PointRow(
+            targets.element,
+            point.name or point.member,
+            point.index,
+            f"{point.name or point.member} #{point.index}",
+        )
+        for targets in found
+        for point in targets.points
+    ]
+
+
+def export_points(session: Session, path: str | os.PathLike) -> Path:
+    """Write the shown D-READ points as ``fv points`` does: CSV for a .csv path, else JSON."""
+    from fv_bim.dread import points_csv, points_json
+    from fv_vision.output import write_json, write_text
+
+    session.need("traced")
+    guarded = (session.model.path,)
+    if str(path).lower().endswith(".csv"):
+        return write_text(path, points_csv(session.traced), inputs=guarded)
+    return write_json(path, points_json(session.model, session.traced, []), inputs=guarded)
+
+
+def export_targets(session: Session, path: str | os.PathLike) -> Path:
+    """Write the shown targets as ``fv targets`` does: CSV for a .csv path, else JSON (one
+    frame's object, or a list of them)."""
+    from fv_bim.targets import targets_csv, targets_json
+    from fv_vision.output import write_json, write_text
+
+    session.need("targets")
+    guarded = (session.model.path,)
+    if str(path).lower().endswith(".csv"):
+        return write_text(path, targets_csv(session.targets), inputs=guarded)
+    payload = [targets_json(t, file=str(session.model.path)) for t in session.targets]
+    return write_json(path, payload[0] if len(payload) == 1 else payload, inputs=guarded)
+
+
+def chosen_elements(plan: Plan, typed: str, selected: Sequence, active) -> list[str]:
+    """GlobalIds to work on: the ``typed`` GlobalId(s) (space- or comma-separated), else the
+    ``selected`` objects' elements, else the ``active`` object's.
 
     Example:
-        >>> [deviation_state(h, 0.02) for h in (0.02, 0.03, 0.041)]
-        ['within', 'amber', 'beyond']
+        >>> chosen_elements(None, "2wm$rOUkDVYxf97ugwTJKF, 0phgXNje1PWPPAgyrtMffC", [], None)
+        ['2wm$rOUkDVYxf97ugwTJKF', '0phgXNje1PWPPAgyrtMffC']
     """
-    if not (tolerance > 0 and math.isfinite(tolerance)):
-        raise ValueError(f"tolerance is {tolerance!r}; expected a positive length in metres.")
-    if hausdorff <= tolerance:
-        return "within"
-    return "amber" if hausdorff <= 2 * tolerance else "beyond"
+    typed_ids = typed.replace(",", " ").split()
+    if typed_ids:
+        return typed_ids
+    chosen = [plan.get_element(obj) for obj in selected]
+    if not any(chosen):
+        chosen = [plan.get_element(active)]
+    return list(dict.fromkeys(g for g in chosen if g))
+
+
+# --- the library's results, for the scene -------------------------------------------------
+
+
+def with_parts(model, global_ids: Sequence[str]) -> list[str]:
+    """Each element, or for one without a body (an assembly) its parts with a body, at any
+    depth: an assembly's geometry is in its parts."""
+    from fv_bim.dread import body_representation
+    from fv_bim.model import parts_of
+
+    def bodies(element) -> list:
+        parts = parts_of(element)
+        return [
+            found
+            for part in parts
+            for found in ([part] if body_representation(part) else bodies(part))
+        ]
+
+    chosen = []
+    for global_id in global_ids:
+        element = model.by_guid(global_id)
+        parts = [] if body_representation(element) else bodies(element)
+        chosen += [p.GlobalId for p in parts] or [global_id]
+    return list(dict.fromkeys(chosen))
 
 
 def element_states(model, run) -> dict[str, str]:
-    """GlobalId → colour state for every product of ``model``.
+    """GlobalId → state (``fv_bim.results.STATES``) for every product of ``model``.
 
     An element checked itself (an assembly, a measured member) takes its own state; a part of
     a checked assembly that was not measured on its own takes the assembly's; the rest is
     "unchecked".
     """
-    import ifcopenshell.util.element
+    from fv_bim.model import whole_of
 
-    own = {
-        c.global_id: deviation_state(c.deviation.hausdorff, run.tolerance) for c in run.all_checks
-    }
+    own = {c.global_id: c.deviation.state for c in run.all_checks}
     states = {}
     for product in model.file.by_type("IfcProduct"):
         state, element = own.get(product.GlobalId), product
         while state is None and element is not None:
-            element = ifcopenshell.util.element.get_aggregate(element)
+            element = whole_of(element)
             state = own.get(element.GlobalId) if element is not None else None
         states[product.GlobalId] = state or "unchecked"
     return states
@@ -131,6 +368,18 @@ def scene_origin(model) -> np.ndarray:
     if not locations or np.abs(locations).max() <= FAR:
         return np.zeros(3)
     return np.round(np.mean(locations, axis=0))
+
+
+def origin_transform(origin: np.ndarray) -> np.ndarray:
+    """(4, 4) project → scene: a translation by -origin (metres).
+
+    Example:
+        >>> origin_transform([100.0, 0.0, 2.0])[:3, 3].tolist()
+        [-100.0, -0.0, -2.0]
+    """
+    transform = np.eye(4)
+    transform[:3, 3] = -np.asarray(origin, np.float64)
+    return transform
 
 
 def to_scene(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -181,17 +430,14 @@ def camera_lens(intrinsics) -> dict:
     }
 
 
-def plane_points(capture, depth, registration, seed, *, max_points: int = 5000) -> np.ndarray:
+def plane_points(capture, depth, registration, region, *, max_points: int = 5000) -> np.ndarray:
     """The measured plane's points: (K, 3) float64, metres, project frame, at most max_points.
 
-    The plane is grown again from the check's ``seed`` (the library's extraction, on the
-    filtered ``depth``); its pixels are deprojected and carried into the project frame. Every
-    k-th pixel is kept so a point object stays light (display only).
+    ``region`` is the check's grown region ((H, W) bool, ``ElementCheck.region``): its pixels
+    on the filtered ``depth`` are deprojected and carried into the project frame, no plane
+    grown again. Every k-th pixel is kept so a point object stays light (display only).
     """
-    from fv_vision.extract import extract_frame
-
-    mask = extract_frame(capture, tuple(seed), depth=depth).region.mask
-    v, u = np.nonzero(mask)
+    v, u = np.nonzero(region)
     step = max(1, math.ceil(len(u) / max_points))
     u, v = u[::step], v[::step]
     camera = capture.intrinsics.deproject(u, v, depth[v, u])
@@ -199,7 +445,11 @@ def plane_points(capture, depth, registration, seed, *, max_points: int = 5000) 
 
 
 def model_from_file(ifc_file, path: str | os.PathLike):
-    """A :class:`fv_bim.model.Model` around an already opened file (Bonsai's), not a copy."""
+    """A :class:`fv_bim.model.Model` around an already opened file (Bonsai's), not a copy.
+
+    ``fv_bim.model`` opens models only from a path (``open_model``); Bonsai's project is
+    already open, so this reads its length unit the same way and wraps the file itself.
+    """
     import ifcopenshell.util.unit
 
     from fv_bim.model import Model
@@ -209,6 +459,12 @@ def model_from_file(ifc_file, path: str | os.PathLike):
     scale = ifcopenshell.util.unit.calculate_unit_scale(ifc_file)
     return Model(
         file=ifc_file, path=Path(path), schema=ifc_file.schema, unit_scale=scale, unit_name=name
+    )
+
+
+def _stack(arrays) -> np.ndarray:
+    return np.vstack(
+        [np.asarray(a, np.float64).reshape(-1, 3) for a in arrays] or [np.zeros((0, 3))]
     )
 
 
@@ -230,11 +486,6 @@ class Session:
     traced: list = dataclasses.field(default_factory=list)
     targets: list = dataclasses.field(default_factory=list)
     annotated: bool = False
-
-    def open_model(self, path: str | os.PathLike):
-        from fv_bim.model import open_model
-
-        return self.use_model(open_model(path))
 
     def use_model(self, model):
         """Start over on ``model`` (a new plan invalidates the registration and results)."""
@@ -259,28 +510,27 @@ class Session:
         crs: str = "project",
         similarity: bool = False,
     ):
-        """Register with surveyed ``stakes`` (a CSV; None: the model's IfcAnnotation stakes)."""
-        from fv_bim.register import register
-        from fv_bim.stakes import observe, read_observations, read_stakes, stakes_from_model
-        from fv_vision.camera import sensor_for_device
+        """Register with surveyed ``stakes`` (a CSV; None: the model's IfcAnnotation stakes),
+        as ``fv check`` does (``fv_bim.register.register_capture``)."""
+        from fv_bim.register import register_capture
 
-        self._need("model", "capture")
-        if stakes:
-            surveyed = read_stakes(stakes, crs=crs, model=self.model)
-        else:
-            surveyed = stakes_from_model(self.model)
-        sensor = sensor_for_device(self.capture.device)
-        observed = observe(
-            read_observations(observations), self.depth, self.capture.intrinsics, sensor=sensor
+        self.need("model", "capture")
+        self.registration = register_capture(
+            self.model,
+            self.capture,
+            obs_path=observations,
+            stakes_path=stakes,
+            stakes_crs=crs,
+            depth=self.depth,
+            similarity=similarity,
         )
-        self.registration = register(observed, surveyed, similarity=similarity)
         self.run = None
         return self.registration
 
     def check(self, elements: Sequence[str], *, tolerance: float):
         from fv_bim.check import check_capture
 
-        self._need("model", "capture", "registration")
+        self.need("model", "capture", "registration")
         self.run = check_capture(
             self.model,
             self.capture,
@@ -296,7 +546,7 @@ class Session:
         """FV_AsBuiltDeviation on each checked element of the model's own file, in memory."""
         from fv_bim.writeback import annotate
 
-        self._need("run")
+        self.need("run")
         psets = annotate(self.model, self.run.elements)
         self.annotated = True
         return psets
@@ -305,7 +555,7 @@ class Session:
         """Write the model's file to a new ``path`` atomically (never the model's own file)."""
         from fv_vision.output import atomic_path, check_output_path
 
-        self._need("model")
+        self.need("model")
         guarded = (self.model.path, *inputs)
         out = check_output_path(path, inputs=guarded)
         with atomic_path(out, inputs=guarded) as tmp:
@@ -316,7 +566,7 @@ class Session:
         """D-READ points of ``elements`` (GlobalIds), as ``fv points`` traces them."""
         from fv_bim.dread import trace_element
 
-        self._need("model")
+        self.need("model")
         self.traced = [trace_element(self.model, self.model.by_guid(g)) for g in elements]
         return self.traced
 
@@ -324,21 +574,28 @@ class Session:
         """Robot targets of ``elements`` in the project frame, as ``fv targets`` makes them."""
         from fv_bim.targets import target_points
 
-        self._need("model")
+        self.need("model")
         self.targets = [
             target_points(self.model, self.model.by_guid(g), spacing=spacing) for g in elements
         ]
         return self.targets
 
-    def _need(self, *steps: str) -> None:
+    def need(self, *steps: str) -> None:
+        """Refuse (:class:`FvError`, naming the step to do first) unless ``steps`` are done."""
         missing = {
             "model": "open the model",
             "capture": "load the capture",
             "registration": "register the capture with the stakes",
             "run": "run Check",
+            "traced": "show D-READ points",
+            "targets": "show target points",
         }
         for step in steps:
-            if getattr(self, step) is None:
+            if not _done(getattr(self, step)):
                 from fv_vision.errors import FvError
 
                 raise FvError(f"{missing[step]} first.")
+
+
+def _done(value) -> bool:
+    return bool(value) if isinstance(value, list) else value is not None

@@ -1,7 +1,7 @@
 """The add-on's settings and cached results, on the Scene as ``scene.framevision``.
 
-What the panel shows is cached here by the operators (``draw()`` reads it and computes
-nothing). Lengths are metres. The project → scene transform is kept as JSON text: Blender's
+What the panel shows is cached here by the operators, after each ``core`` step, through the
+``cache_*`` methods (``draw()`` reads it and computes nothing). Lengths are metres. The project → scene transform is kept as JSON text: Blender's
 float properties are float32, too coarse for a far model's offset.
 """
 
@@ -104,7 +104,6 @@ class FV_SceneProps(bpy.types.PropertyGroup):
     spacing: FloatProperty(
         name="Target spacing", default=0.15, min=0.01, unit="LENGTH", precision=3
     )
-    export_format: EnumProperty(name="Format", items=(("CSV", "CSV", ""), ("JSON", "JSON", "")))
     scene_transform: StringProperty(name="Project to scene", description="(4, 4) JSON, metres")
 
     def transform(self) -> np.ndarray:
@@ -121,6 +120,67 @@ class FV_SceneProps(bpy.types.PropertyGroup):
     def tolerance_m(self) -> float:
         """The tolerance in metres, without float32's tail (0.02, not 0.0199999995)."""
         return float(f"{self.tolerance:.6g}")
+
+    def spacing_m(self) -> float:
+        """The target spacing in metres, without float32's tail."""
+        return float(f"{self.spacing:.6g}")
+
+    def cache_plan(self, plan) -> None:
+        """A new plan: its label, and nothing registered or checked yet."""
+        self.bonsai, self.model_label = plan.live, plan.get_label()
+        self.reset_results()
+        self.registered = False
+        self.residuals.clear()
+
+    def cache_capture(self, capture) -> None:
+        """A new capture: its size, and nothing registered or checked yet."""
+        self.capture_frames = capture.depth.shape[0]
+        self.capture_height, self.capture_width = capture.intrinsics.shape
+        self.registered = False
+        self.residuals.clear()
+        self.reset_results()
+
+    def cache_registration(self, registration) -> None:
+        """RMS and each stake's residual (rejected ones marked); earlier results are void."""
+        self.registered, self.registration_rms = True, registration.rms
+        self.residuals.clear()
+        for name, residual in registration.residuals.items():
+            row = self.residuals.add()
+            row.name, row.residual = name, residual
+            row.rejected = name in registration.rejected
+        self.reset_results()
+
+    def cache_run(self, run) -> None:
+        """A row per checked element (assemblies first, then their members) and the
+        tolerance the legend shows."""
+        self.reset_results()
+        for element in run.elements:
+            for check in (element, *element.members):
+                row = self.results.add()
+                row.name = f"{check.ifc_class} {check.name or check.global_id}"
+                row.global_id, row.ifc_class = check.global_id, check.ifc_class
+                row.hausdorff, row.mean = check.deviation.hausdorff, check.deviation.mean
+                row.within = check.deviation.within_tolerance
+                row.state = check.deviation.state
+                row.member = check is not element
+        self.checked_tolerance = run.tolerance
+
+    def cache_points(self, kind: str, rows) -> None:
+        """Replace the listed points of ``kind`` ("DREAD", "TARGET") by ``rows``
+        (``core.PointRow``)."""
+        for index in reversed(range(len(self.points))):
+            if self.points[index].kind == kind:
+                self.points.remove(index)
+        for element, member, index, label, trace in rows:
+            row = self.points.add()
+            row.kind, row.element, row.member, row.index = kind, element, member, index
+            row.name = label
+            if trace is not None:
+                row.trace = trace
+
+    def reset_results(self) -> None:
+        self.results.clear()
+        self.annotated = False
 
 
 classes = (FV_StakeResidual, FV_Result, FV_Point, FV_SceneProps)

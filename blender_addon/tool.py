@@ -1,9 +1,11 @@
-"""The Blender side: objects, colours, camera, render and .blend for a check (``bpy`` here).
+"""The Blender side: the Plan and Scene tools of ``core`` (``bpy`` here), and render and .blend.
 
-Every point placed in Blender comes from the library in float64, project frame, and is moved
-into the scene frame by a (4, 4) project → scene transform before it becomes float32 (see
-``core`` for the choice of origin). Objects made here live in the "FrameVision" collection;
-showing a new result replaces the previous one.
+:class:`StandalonePlan` is the IFC file the add-on opens and shows itself; :class:`BonsaiPlan`
+is Bonsai's live project and Bonsai's objects; :class:`BlenderScene` makes the add-on's objects
+in a scene. Every point placed in Blender comes from the library in float64, project frame,
+and is moved into the scene frame by a (4, 4) project → scene transform before it becomes
+float32 (see ``core`` for the choice of origin). Objects made here live in the "FrameVision"
+collection; showing a new result replaces the previous one.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from pathlib import Path
 
 import bpy
 import numpy as np
+from bpy.app.handlers import persistent
 from mathutils import Matrix, Vector
 
 from . import core
@@ -22,22 +25,170 @@ COLLECTION = "FrameVision"
 PLAN = "FV plan"
 RESULTS = "FV as-built"
 POINTS = "FV points"
-OUTLINE_COLOUR = (0.0, 0.25, 1.0, 1.0)
-PLANE_COLOUR = (0.0, 0.75, 0.9, 1.0)
-TARGET_COLOUR = (0.55, 0.0, 0.75, 1.0)
-DREAD_COLOUR = (0.05, 0.05, 0.05, 1.0)
+#: core's layers → collection names.
+LAYERS = {"plan": PLAN, "as-built": RESULTS, "points": POINTS}
+OUTLINE_COLOR = (0.0, 0.25, 1.0, 1.0)
+PLANE_COLOR = (0.0, 0.75, 0.9, 1.0)
+TARGET_COLOR = (0.55, 0.0, 0.75, 1.0)
+DREAD_COLOR = (0.05, 0.05, 0.05, 1.0)
+#: Point kinds → (layer, colour, marker radius in metres or None). Plane points are many and
+#: only shown in the viewport; planned points get a small sphere each so they show in renders.
+POINT_STYLES = {
+    "plane": ("as-built", PLANE_COLOR, None),
+    "dread": ("points", DREAD_COLOR, 0.008),
+    "target": ("points", TARGET_COLOR, 0.012),
+}
 GUID_KEY = "ifc_global_id"
 
-_sessions: dict[str, core.Session] = {}
+#: Clip range of the cameras, metres: nearer than a depth camera measures (D4xx: from about
+#: 0.1 m), and farther than a site it sees.
+CLIP_START, CLIP_END = 0.05, 200.0
+#: The overview camera, looking at the models' bounding box. Default direction (x, y, z) from
+#: the box's centre: front left (-y is Blender's front) and above, about 35° up.
+OVERVIEW_DIRECTION = (-0.55, -1.0, 0.7)
+#: Toward the measured side the camera also steps to its right by this much and up by this
+#: much (per unit of the facing direction): the frame seen at an angle, not flat on.
+OVERVIEW_SIDE, OVERVIEW_RISE = 0.6, 0.5
+#: A facing direction this close to vertical (|cos| of its angle to up) keeps the default: a
+#: frame measured from above has no side to stand on.
+OVERVIEW_STEEP = 0.95
+#: A normal lens on Blender's 36 mm sensor: little perspective distortion at this distance.
+OVERVIEW_LENS = 35.0
+#: The box's diagonal times this spans the narrower half-view (0.5 would touch the edges), plus
+#: a stand-off in metres so a small model is not seen from inside its clip start.
+OVERVIEW_FILL, OVERVIEW_STANDOFF = 0.45, 0.3
+#: Clip end as a multiple of the camera's distance: the whole model and what is behind it.
+OVERVIEW_CLIP_FACTOR = 10.0
+
+#: The check session of each scene while Blender runs, by ``Scene.session_uid`` (stable when
+#: the scene is renamed). A runtime dict, not the Scene's properties: a session holds the
+#: ifcopenshell file and the capture, which no Blender property can store (``core``, "Where
+#: the session lives"). Emptied when a file is loaded and when the add-on is unregistered.
+_SESSIONS: dict[int, core.Session] = {}
 
 
 def session(scene) -> core.Session:
     """The scene's check session (kept while Blender runs; not saved in the .blend)."""
-    return _sessions.setdefault(scene.name_full, core.Session())
+    return _SESSIONS.setdefault(scene.session_uid, core.Session())
 
 
 def forget_sessions() -> None:
-    _sessions.clear()
+    _SESSIONS.clear()
+
+
+@persistent
+def forget_on_load(_filepath) -> None:
+    # A session holds the model and capture of the file that was open; a loaded .blend keeps
+    # its cached results in the Scene properties but must open its model again.
+    forget_sessions()
+
+
+def plan(props, *, opening: bool = False):
+    """The plan tool: Bonsai's project when Bonsai has one loaded and it is being opened
+    (``opening``) or was opened, else the IFC file at ``props.model_path``."""
+    path = bpy.path.abspath(props.model_path) if props.model_path else ""
+    bonsai = bonsai_tool()
+    if bonsai is not None and (opening or props.bonsai):
+        return BonsaiPlan(bonsai, path)
+    return StandalonePlan(props.id_data, path)
+
+
+class StandalonePlan:
+    """The plan as an IFC file the add-on opens itself, shown by objects it builds
+    (:func:`build_plan`) in the "FV plan" collection."""
+
+    live = False
+
+    def __init__(self, scene, path: str):
+        self.scene, self.path = scene, path
+
+    def get_path(self) -> str:
+        return self.path
+
+    def get_label(self) -> str:
+        return Path(self.path).name
+
+    def get_model(self):
+        from fv_bim.model import open_model
+
+        return open_model(self.path)
+
+    def get_transform(self, model) -> np.ndarray:
+        return core.origin_transform(core.scene_origin(model))
+
+    def show(self, model, transform: np.ndarray) -> dict:
+        return build_plan(self.scene, model, transform)
+
+    def get_objects(self, model) -> dict:
+        return plan_objects()
+
+    def get_element(self, obj) -> str | None:
+        return element_of(obj, bonsai_tool())
+
+
+class BonsaiPlan:
+    """The plan as Bonsai's live project: its own ifcopenshell file (not a copy) and its
+    objects, placed at Bonsai's false origin. The add-on calls three things of Bonsai's:
+    ``Ifc.get()``, ``Ifc.get_object(element)`` and ``Ifc.get_entity(obj)``."""
+
+    live = True
+
+    def __init__(self, bonsai, path: str):
+        self.bonsai, self.path = bonsai, path or "bonsai-project.ifc"
+
+    def get_path(self) -> str:
+        return self.path
+
+    def get_label(self) -> str:
+        return "Bonsai project"
+
+    def get_model(self):
+        return core.model_from_file(self.bonsai.Ifc.get(), self.path)
+
+    def get_transform(self, model) -> np.ndarray:
+        return bonsai_transform(self.bonsai, model)
+
+    def show(self, model, transform: np.ndarray) -> dict:
+        return bonsai_objects(self.bonsai, model)  # Bonsai shows its project itself
+
+    def get_objects(self, model) -> dict:
+        return bonsai_objects(self.bonsai, model)
+
+    def get_element(self, obj) -> str | None:
+        return element_of(obj, self.bonsai)
+
+
+class BlenderScene:
+    """core's Scene tool on a Blender scene: the transform in ``scene.framevision``, objects
+    in the FrameVision collections."""
+
+    def __init__(self, scene):
+        self.scene = scene
+
+    def get_transform(self) -> np.ndarray:
+        return self.scene.framevision.transform()
+
+    def set_transform(self, transform: np.ndarray) -> None:
+        self.scene.framevision.set_transform(transform)
+
+    def color_objects(self, objects: dict, states: dict, *, materials: bool) -> None:
+        color_objects(objects, states, materials=materials)
+
+    def clear(self, layer: str) -> None:
+        collection(self.scene, LAYERS[layer], clear=True)
+
+    def show_outline(self, name: str, loops):
+        return _wire(name, loops, collection(self.scene, RESULTS))
+
+    def show_points(self, name: str, points: np.ndarray, *, kind: str):
+        layer, color, radius = POINT_STYLES[kind]
+        target = collection(self.scene, LAYERS[layer])
+        if layer == "points":
+            _remove_named(target, name)
+        return point_object(name, points, target, color=color, radius=radius)
+
+    def show_camera(self, matrix: np.ndarray, lens: dict):
+        return camera_object(matrix, lens, collection(self.scene, RESULTS))
 
 
 def bonsai_tool():
@@ -85,13 +236,6 @@ def _snap_rotation(rotation: np.ndarray) -> np.ndarray:
     rotation = u @ vt
     rounded = np.round(rotation)
     return np.where(np.abs(rotation - rounded) < 1e-6, rounded, rotation)
-
-
-def origin_transform(origin: np.ndarray) -> np.ndarray:
-    """(4, 4) project → scene: a translation by -origin (metres)."""
-    transform = np.eye(4)
-    transform[:3, 3] = -np.asarray(origin, np.float64)
-    return transform
 
 
 def collection(scene, name: str = COLLECTION, *, clear: bool = False):
@@ -174,6 +318,12 @@ def bonsai_objects(tool, model) -> dict:
     return found
 
 
+def plan_objects() -> dict:
+    """GlobalId → the plan objects the add-on built."""
+    plan = bpy.data.collections.get(PLAN)
+    return {obj[GUID_KEY]: obj for obj in (plan.objects if plan else ()) if GUID_KEY in obj}
+
+
 def element_of(obj, tool=None) -> str | None:
     """The GlobalId of the IFC element behind ``obj`` (Bonsai's entity, or ours), or None."""
     if obj is None:
@@ -185,49 +335,32 @@ def element_of(obj, tool=None) -> str | None:
     return obj.get(GUID_KEY)
 
 
-def colour(objects: dict, states: dict, *, materials: bool) -> None:
+def color_objects(objects: dict, states: dict, *, materials: bool) -> None:
     """Object colour per state (Workbench "Object" colour); with ``materials`` also a state
     material (our own objects only: Bonsai's materials are the IFC's styles)."""
     for global_id, obj in objects.items():
         state = states.get(global_id, "unchecked")
-        obj.color = core.STATE_COLOURS[state]
+        obj.color = core.STATE_COLORS[state]
         if materials and obj.type == "MESH":
             obj.data.materials.clear()
-            obj.data.materials.append(_material(f"FV {state}", core.STATE_COLOURS[state]))
+            obj.data.materials.append(_material(f"FV {state}", core.STATE_COLORS[state]))
+
+
+def _remove_named(target, name: str) -> None:
+    """Remove the point object ``name`` from ``target``, with its marker and numbered copies."""
+    for obj in list(target.objects):
+        if (
+            obj.name == name
+            or obj.name.startswith(f"{name} marker")
+            or obj.name.startswith(f"{name}.")
+        ):
+            bpy.data.objects.remove(obj, do_unlink=True)
 
 
 def _material(name: str, rgba) -> bpy.types.Material:
     material = bpy.data.materials.get(name) or bpy.data.materials.new(name)
     material.diffuse_color = rgba
     return material
-
-
-def show_run(scene, sess: core.Session, transform: np.ndarray, *, plane: bool = True) -> dict:
-    """As-built outlines (wire), plane points and the registered camera for ``sess.run``.
-
-    Returns {"outlines": [...], "planes": [...], "camera": obj}.
-    """
-    target = collection(scene, RESULTS, clear=True)
-    run = sess.run
-    shown = {"outlines": [], "planes": []}
-    for check in run.elements:
-        label = check.name or check.global_id
-        loops = [core.to_scene(transform, loop) for loop in check.measured_loops]
-        shown["outlines"].append(_wire(f"FV as-built {label}", loops, target))
-        if plane and check.seed is not None:
-            points = core.plane_points(sess.capture, sess.depth, sess.registration, check.seed)
-            shown["planes"].append(
-                point_object(
-                    f"FV plane {label}",
-                    core.to_scene(transform, points),
-                    target,
-                    colour=PLANE_COLOUR,
-                )
-            )
-    shown["camera"] = camera_object(
-        scene, sess.registration, sess.capture.intrinsics, transform, target
-    )
-    return shown
 
 
 def _wire(name: str, loops, target, *, radius: float = 0.008):
@@ -242,19 +375,19 @@ def _wire(name: str, loops, target, *, radius: float = 0.008):
             point.co = (x, y, z, 1.0)
         spline.use_cyclic_u = True
     obj = bpy.data.objects.new(name, curve)
-    obj.color = OUTLINE_COLOUR
-    curve.materials.append(_material("FV as-built", OUTLINE_COLOUR))
+    obj.color = OUTLINE_COLOR
+    curve.materials.append(_material("FV as-built", OUTLINE_COLOR))
     target.objects.link(obj)
     return obj
 
 
-def point_object(name: str, points: np.ndarray, target, *, colour, radius: float | None = None):
+def point_object(name: str, points: np.ndarray, target, *, color, radius: float | None = None):
     """A mesh of vertices only at ``points`` (scene frame); with ``radius`` a small sphere is
     instanced at each vertex so the points show in renders."""
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(np.asarray(points, np.float64).reshape(-1, 3).tolist(), [], [])
     obj = bpy.data.objects.new(name, mesh)
-    obj.color = colour
+    obj.color = color
     target.objects.link(obj)
     if radius:
         import bmesh
@@ -264,18 +397,18 @@ def point_object(name: str, points: np.ndarray, target, *, colour, radius: float
         bmesh.ops.create_icosphere(bm, subdivisions=1, radius=radius)
         bm.to_mesh(sphere)
         bm.free()
-        sphere.materials.append(_material(f"{name} marker", colour))
+        sphere.materials.append(_material(f"{name} marker", color))
         marker = bpy.data.objects.new(f"{name} marker", sphere)
-        marker.color = colour
+        marker.color = color
         marker.parent = obj
         target.objects.link(marker)
         obj.instance_type = "VERTS"
     return obj
 
 
-def camera_object(scene, registration, intrinsics, transform: np.ndarray, target):
-    """A camera at the registered pose with the capture's field of view."""
-    lens = core.camera_lens(intrinsics)
+def camera_object(matrix: np.ndarray, lens: dict, target):
+    """A camera at the (4, 4) scene-frame world ``matrix`` with ``core.camera_lens``'s
+    ``lens`` settings; its image size is kept as ``obj["resolution"]`` for renders."""
     data = bpy.data.cameras.new("FV camera")
     data.lens, data.sensor_width, data.sensor_fit = (
         lens["lens"],
@@ -283,9 +416,9 @@ def camera_object(scene, registration, intrinsics, transform: np.ndarray, target
         lens["sensor_fit"],
     )
     data.shift_x, data.shift_y = lens["shift_x"], lens["shift_y"]
-    data.clip_start, data.clip_end = 0.05, 200.0
+    data.clip_start, data.clip_end = CLIP_START, CLIP_END
     obj = bpy.data.objects.new("FV camera", data)
-    obj.matrix_world = Matrix((transform @ core.camera_pose(registration)).tolist())
+    obj.matrix_world = Matrix(np.asarray(matrix, np.float64).tolist())
     obj["resolution"] = list(lens["resolution"])
     target.objects.link(obj)
     return obj
@@ -303,20 +436,20 @@ def overview_camera(
     centre = (corners.min(axis=0) + corners.max(axis=0)) / 2
     size = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0)))
     up = Vector((0.0, 0.0, 1.0))
-    direction = Vector((-0.55, -1.0, 0.7))
+    direction = Vector(OVERVIEW_DIRECTION)
     if toward is not None:
         facing = Vector((np.asarray(toward, np.float64) - centre).tolist()).normalized()
-        if abs(facing.dot(up)) < 0.95:  # a frame seen from above keeps the default
-            direction = facing + 0.6 * facing.cross(up) + 0.5 * up
+        if abs(facing.dot(up)) < OVERVIEW_STEEP:
+            direction = facing + OVERVIEW_SIDE * facing.cross(up) + OVERVIEW_RISE * up
     direction = direction.normalized()
     data = bpy.data.cameras.new(name)
-    data.lens = 35.0
+    data.lens = OVERVIEW_LENS
     half_view = math.tan(data.angle / 2) * min(1.0, aspect)
-    distance = 0.45 * size / half_view + 0.3
+    distance = OVERVIEW_FILL * size / half_view + OVERVIEW_STANDOFF
     obj = bpy.data.objects.new(name, data)
     obj.location = Vector(centre.tolist()) + direction * distance
     obj.rotation_euler = (-direction).to_track_quat("-Z", "Y").to_euler()
-    data.clip_start, data.clip_end = 0.05, 10 * distance
+    data.clip_start, data.clip_end = CLIP_START, OVERVIEW_CLIP_FACTOR * distance
     collection(scene, RESULTS).objects.link(obj)
     return obj
 

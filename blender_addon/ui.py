@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import core
+from fv_bim.results import STATE_LABELS, STATES
 
 _ICONS = bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys()
 
@@ -16,7 +16,7 @@ def _icon(*names: str) -> str:
 #: Legend icons (collection colours: 04 green, 02 orange, 01 red; a plain one for grey).
 STATE_ICONS = {
     "within": _icon("COLLECTION_COLOR_04"),
-    "amber": _icon("COLLECTION_COLOR_02"),
+    "near": _icon("COLLECTION_COLOR_02"),
     "beyond": _icon("COLLECTION_COLOR_01"),
     "unchecked": _icon("OUTLINER_COLLECTION"),
 }
@@ -124,14 +124,12 @@ def _check(layout, props):
     tolerance_mm = 1000 * (props.checked_tolerance or props.tolerance)
     limits = {
         "within": f"≤ {tolerance_mm:g} mm",
-        "amber": f"≤ {2 * tolerance_mm:g} mm",
+        "near": f"≤ {2 * tolerance_mm:g} mm",
         "beyond": f"> {2 * tolerance_mm:g} mm",
         "unchecked": "",
     }
-    for state in core.STATES:
-        legend.label(
-            text=f"{core.STATE_LABELS[state]} {limits[state]}".strip(), icon=STATE_ICONS[state]
-        )
+    for state in STATES:
+        legend.label(text=f"{STATE_LABELS[state]} {limits[state]}".strip(), icon=STATE_ICONS[state])
 
 
 def _points(layout, props):

@@ -67,10 +67,10 @@ import ifcopenshell
 import ifcopenshell.geom
 import numpy as np
 
-from fv_vision.errors import ElementError
+from fv_vision.errors import ElementError, ModelError
 from fv_vision.geometry import signed_area
 
-from .model import Model, axis_placement_matrix, parts_of, placement_matrix
+from .model import MAX_COORDINATE, Model, axis_placement_matrix, parts_of, placement_matrix
 
 __all__ = [
     "points_json",
@@ -152,7 +152,8 @@ def trace_element(model: Model, element) -> ElementPoints:
     """The points of one element (an entity or a GlobalId), by its trace or by geom.
 
     Raises :class:`ElementError` for an unknown GlobalId, an element with no Body
-    representation, and geometry IfcOpenShell cannot build either.
+    representation, geometry IfcOpenShell cannot build either, and a broken element (see
+    :func:`trace_model`).
     """
     traced, skipped = trace_model(model, elements=[element])
     if skipped:
@@ -173,7 +174,10 @@ def trace_model(
     :class:`ElementError`); ``ifc_class`` keeps instances of that class (subtypes
     included). With neither, every IfcElement except openings (IfcFeatureElementSubtraction,
     whose volume IfcOpenShell takes out of their hosts). Elements without a body are
-    skipped with the reason; the order of the file (or of ``elements``) is kept.
+    skipped with the reason; the order of the file (or of ``elements``) is kept. A broken
+    element is refused with :class:`ElementError` naming it: a required attribute that refers
+    to an entity the file does not hold, a zero extrusion direction, points that are not
+    finite (or farther than :data:`fv_bim.model.MAX_COORDINATE`) after units and placements.
 
     Example: the paper's 0.8 m square frame, four boards of 8 corners each.
 
@@ -191,13 +195,16 @@ def trace_model(
     reasons: dict[int, str] = {}
     for_geom: dict[int, tuple[str, bool]] = {}
     for element in candidates:
-        outcome = tracer.element(element)
-        if isinstance(outcome, ElementPoints):
-            results[element.id()] = outcome
-        elif isinstance(outcome, _Geom):
-            for_geom[element.id()] = (outcome.reason, outcome.clipped)
+        try:
+            outcome = tracer.element(element)
+        except _Broken as broken:
+            raise _refusal(model, element, broken) from None
+        if outcome.points is not None:
+            results[element.id()] = outcome.points
+        elif outcome.geom is not None:
+            for_geom[element.id()] = (outcome.geom.reason, outcome.geom.clipped)
         else:
-            reasons[element.id()] = outcome
+            reasons[element.id()] = outcome.skipped
     if for_geom:
         geometry = _geom_shapes(model, [model.file.by_id(i) for i in for_geom])
         for step_id, (reason, clipped) in for_geom.items():
@@ -205,8 +212,11 @@ def trace_model(
             shape = geometry.get(step_id)
             if isinstance(shape, str):
                 reasons[step_id] = shape
-            else:
+                continue
+            try:
                 results[step_id] = _from_geom(element, shape, reason=reason, clipped=clipped)
+            except _Broken as broken:
+                raise _refusal(model, element, broken) from None
     traced = [results[e.id()] for e in candidates if e.id() in results]
     skipped = [(e.GlobalId, reasons[e.id()]) for e in candidates if e.id() in reasons]
     return traced, skipped
@@ -246,10 +256,42 @@ class _Geom:
     clipped: bool = False
 
 
+@dataclasses.dataclass(frozen=True)
+class _Outcome:
+    """What the tracer made of one element: its points, a job for IfcOpenShell, or why it
+    has neither (``skipped``); exactly one is set."""
+
+    points: ElementPoints | None = None
+    geom: _Geom | None = None
+    skipped: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class _Cut:
+    """Why IfcOpenShell may change an element's solid; ``adds`` for projections, which no
+    bounding-box test can rule out (openings only take away)."""
+
+    reason: str
+    adds: bool = False
+
+
 class _NotTraceable(Exception):
     def __init__(self, reason: str, clipped: bool = False):
         super().__init__(reason)
         self.geom = _Geom(reason, clipped)
+
+
+class _Broken(Exception):
+    """The file is broken where an element's geometry is read; the message completes
+    "element 'GUID' (IfcClass 'name') ...". Never cached as geom: IfcOpenShell would read
+    the same broken entities."""
+
+
+def _refusal(model: Model, element, broken: _Broken) -> ElementError:
+    name = f" {element.Name!r}" if element.Name else ""
+    return ElementError(
+        f"{model.path.name}: element {element.GlobalId!r} ({element.is_a()}{name}) {broken}."
+    )
 
 
 @dataclasses.dataclass
@@ -296,69 +338,75 @@ class _Tracer:
         self.parents: dict[int, int] = {}
         self.boxes: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}
 
-    def element(self, element) -> ElementPoints | _Geom | str:
+    def element(self, element) -> _Outcome:
+        if self.model.repairs:
+            _check_complete(self.model, element)
         body = body_representation(element)
         if body is None:
-            return _no_body_reason(element)
+            return _Outcome(skipped=_no_body_reason(element))
         mesh = self.representation(body)
         cut = self.cut_reason(element)
         if cut is None and isinstance(mesh, _Geom):
-            return mesh
+            return _Outcome(geom=mesh)
         try:
             matrix = placement_matrix(self.model, element)
         except ElementError as error:
-            return f"cannot be placed ({error})"
+            return _Outcome(skipped=f"cannot be placed ({str(error).rstrip('.')})")
         if isinstance(mesh, _Mesh):
             moved = mesh.moved(matrix)
+            _check_finite(moved.points)
             cut = cut and self.still_cut(element, moved.points, cut)
         if cut is not None:
+            reason = cut.reason
             if any(_non_uniform(item) for item in body.Items):
-                cut += (
+                reason += (
                     "; beware: IfcOpenShell 0.9 distorts non-uniformly scaled mapped items when "
                     "it subtracts openings"
                 )
-            return _Geom(cut, True)
+            return _Outcome(geom=_Geom(reason, True))
         prefix = (_step(element), _step(element.Representation), _step(body))
-        return _finish(element, moved, prefix)
+        return _Outcome(points=_finish(element, moved, prefix))
 
-    def cut_reason(self, element) -> str | None:
+    def cut_reason(self, element) -> _Cut | None:
         """Why IfcOpenShell may cut this element: its openings or those of an aggregate above.
 
         IfcOpenShell subtracts the openings of a wall from the parts it aggregates (the studs
         of an IfcWallElementedCase, a covering of a wall), so the parts may be cut too.
         """
         if self.openings is None:
-            self.openings, self.projected, self.parents = _voids_and_parents(self.model.file)
+            self.openings, self.projected, self.parents = _voids_and_parents(self.model)
         if element.id() in self.projected:
-            return "it has projections (IfcRelProjectsElement); IfcOpenShell adds them"
+            return _Cut(
+                "it has projections (IfcRelProjectsElement); IfcOpenShell adds them", adds=True
+            )
         key = element.id()
         while key is not None:
             if key in self.openings:
                 if key == element.id():
-                    return "it has openings (IfcRelVoidsElement); IfcOpenShell subtracts them"
+                    return _Cut("it has openings (IfcRelVoidsElement); IfcOpenShell subtracts them")
                 parent = self.model.file.by_id(key)
-                return (
+                return _Cut(
                     f"its aggregate #{key} {parent.is_a()} has openings, which IfcOpenShell "
                     "subtracts from its parts"
                 )
             key = self.parents.get(key)
         return None
 
-    def still_cut(self, element, points: np.ndarray, reason: str) -> str | None:
-        """``reason``, unless every opening that could cut the element is clear of it.
+    def still_cut(self, element, points: np.ndarray, cut: _Cut) -> _Cut | None:
+        """``cut``, unless every opening that could cut the element is clear of it.
 
         An opening whose bounding box is apart from the element's (by more than the
         tolerance) cannot change it, so the trace is exact; anything else stays geom.
         """
-        if "projections" in reason:
-            return reason
+        if cut.adds:
+            return cut
         low, high = points.min(axis=0) - TOLERANCE_CLEAR, points.max(axis=0) + TOLERANCE_CLEAR
         key = element.id()
         while key is not None:
             for opening_id in self.openings.get(key, ()):
                 box = self.opening_box(opening_id)
                 if box is None or (np.all(box[0] < high) and np.all(box[1] > low)):
-                    return reason
+                    return cut
             key = self.parents.get(key)
         return None
 
@@ -432,8 +480,23 @@ def _no_body_reason(element) -> str:
     return "has no Body representation"
 
 
-def _voids_and_parents(ifc) -> tuple[dict[int, list[int]], set[int], dict[int, int]]:
-    """Each voided element's openings, the elements with projections, each part's aggregate."""
+def _voids_and_parents(model: Model) -> tuple[dict[int, list[int]], set[int], dict[int, int]]:
+    """Each voided element's openings, the elements with projections, each part's aggregate.
+
+    In a file IfcOpenShell repaired on reading, a relation that lost a required end is
+    refused with :class:`ModelError`.
+    """
+    ifc = model.file
+    if model.repairs:
+        kinds = ("IfcRelVoidsElement", "IfcRelProjectsElement", "IfcRelAggregates")
+        for rel in (rel for kind in kinds for rel in ifc.by_type(kind)):
+            missing = _missing_attribute(model, rel)
+            if missing:
+                raise ModelError(
+                    f"{model.path.name}: #{rel.id()} {rel.is_a()} has no {missing}, which IFC "
+                    f"requires (IfcOpenShell dropped what it referred to on reading: "
+                    f"{model.repairs})."
+                )
     openings: dict[int, list[int]] = {}
     for rel in ifc.by_type("IfcRelVoidsElement"):
         openings.setdefault(rel.RelatingBuildingElement.id(), []).append(
@@ -446,6 +509,43 @@ def _voids_and_parents(ifc) -> tuple[dict[int, list[int]], set[int], dict[int, i
             for part in rel.RelatedObjects:
                 parents[part.id()] = rel.RelatingObject.id()
     return openings, projected, parents
+
+
+def _check_complete(model: Model, element) -> None:
+    """Refuse an element whose entities lack a required attribute (:class:`_Broken`).
+
+    Only for files IfcOpenShell repaired on reading (``model.repairs``): a reference to an
+    entity it dropped reads as None, which the traces would follow into an AttributeError.
+    """
+    for entity in model.file.traverse(element):
+        missing = _missing_attribute(model, entity)
+        if missing:
+            raise _Broken(
+                f"has #{entity.id()} {entity.is_a()} without its required {missing} "
+                f"(the file's reference is to an entity IfcOpenShell dropped on reading: "
+                f"{model.repairs})"
+            )
+
+
+def _missing_attribute(model: Model, entity) -> str | None:
+    """The first required (not optional, not derived) attribute of ``entity`` that is unset."""
+    schema = ifcopenshell.ifcopenshell_wrapper.schema_by_name(model.file.schema_identifier)
+    declaration = schema.declaration_by_name(entity.is_a())
+    derived = declaration.derived()
+    for index, attribute in enumerate(declaration.all_attributes()):
+        if not (attribute.optional() or derived[index]) and entity[index] is None:
+            return attribute.name()
+    return None
+
+
+def _check_finite(points: np.ndarray) -> None:
+    """Refuse points not finite or beyond :data:`fv_bim.model.MAX_COORDINATE` (:class:`_Broken`)."""
+    if len(points) and not np.all(np.abs(points) <= MAX_COORDINATE):
+        raise _Broken(
+            "has points that are not finite or farther than "
+            f"{MAX_COORDINATE:.0e} m from the project origin after its units and placements; "
+            "expected coordinates of a building"
+        )
 
 
 def _non_uniform(item) -> bool:
@@ -516,8 +616,14 @@ def _weld(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _extrusion(solid, scale: float) -> _Mesh:
     loops, chains = _profile_loops(solid.SweptArea, scale)
     position = axis_placement_matrix(solid.Position, scale) if solid.Position is not None else None
-    dx, dy, dz = solid.ExtrudedDirection.DirectionRatios
-    length = solid.Depth * scale / math.sqrt(dx * dx + dy * dy + dz * dz)
+    dx, dy, dz = (*solid.ExtrudedDirection.DirectionRatios, 0.0, 0.0)[:3]
+    norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if not norm > 0.0:
+        raise _Broken(
+            f"has #{solid.id()} IfcExtrudedAreaSolid with ExtrudedDirection "
+            f"#{solid.ExtrudedDirection.id()} of zero length; expected a direction to extrude along"
+        )
+    length = solid.Depth * scale / norm
     if dz < 0:  # keep loops counter-clockwise seen from outside
         loops = [loop[::-1] for loop in loops]
         chains = [chain[::-1] for chain in chains]
@@ -817,6 +923,7 @@ def _geom_shapes(model: Model, elements: list) -> dict[int, tuple[np.ndarray, np
 
 def _from_geom(element, shape, *, reason: str, clipped: bool) -> ElementPoints:
     verts, triangles = shape
+    _check_finite(verts)
     body = body_representation(element)
     chain = (_step(element), _step(element.Representation), _step(body))
     if len(body.Items) == 1:

@@ -176,8 +176,10 @@ def planar_faces(
 
     ``element`` is an IFC entity (or a GlobalId) of ``model`` (:class:`fv_bim.model.Model`):
     a member, or an assembly / elemented wall whose aggregated and nested parts are
-    gathered (:func:`frame_members`). Parts that cannot be traced are passed over; an
-    element none of whose parts has planar faces raises :class:`ElementError`.
+    gathered (:func:`frame_members`). A part that cannot be traced (it cannot be placed,
+    IfcOpenShell builds nothing from its body) raises :class:`ElementError` naming it: the
+    face of a frame without one of its boards is not the planned face. An element none of
+    whose parts has planar faces raises :class:`ElementError` too.
 
     Example:
         >>> from fv_bim.model import open_model
@@ -209,7 +211,13 @@ def _entity(model, element):
 
 def _member_faces(model, element) -> list[tuple[str, tuple[np.ndarray, ...]]]:
     parts = frame_members(model, element)
-    traced, _skipped = trace_model(model, elements=parts) if parts else ([], [])
+    traced, skipped = trace_model(model, elements=parts) if parts else ([], [])
+    if skipped:
+        global_id, reason = skipped[0]
+        raise ElementError(
+            f"{model.path.name}: {element.is_a()} {element.GlobalId} has a part, "
+            f"{global_id!r}, that {reason}; expected every part with a body to be traceable."
+        )
     faces = []
     for points in traced:
         centre = np.asarray(points.points, dtype=float).mean(axis=0)
@@ -329,11 +337,17 @@ def face_polygon(group: PlaneGroup) -> FacePolygon:
     """
     origin, axes = _plane_frame(group)
     pieces = []
-    for face in group.faces:
-        rings = [(loop - origin) @ axes.T for loop in face.loops]
-        polygon = shapely.Polygon(rings[0], rings[1:])
-        pieces.append(shapely.make_valid(polygon) if not polygon.is_valid else polygon)
-    union = unite(pieces)
+    try:
+        for face in group.faces:
+            rings = [(loop - origin) @ axes.T for loop in face.loops]
+            polygon = shapely.Polygon(rings[0], rings[1:])
+            pieces.append(shapely.make_valid(polygon) if not polygon.is_valid else polygon)
+        union = unite(pieces)
+    except shapely.errors.GEOSException as error:  # GEOS refuses NaN/Inf and odd topologies
+        raise ElementError(
+            f"face_polygon: the faces of {', '.join(group.members)} cannot be united ({error}); "
+            "expected finite planar faces."
+        ) from None
     polygon = _largest_polygon(union)
     polygon = shapely.Polygon(
         polygon.exterior,

@@ -49,6 +49,9 @@ __all__ = [
 MAX_ANGLE_DEG = 20.0
 #: Largest distance of the measured plane from the planned one (metres, at the face centre).
 MAX_OFFSET = 0.15
+#: Pixels a guided seed keeps from the image border: plane growing first fits the 5 x 5
+#: window around the seed (``fv_vision.plane``), which must lie inside the image.
+SEED_MARGIN = 2
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -107,8 +110,8 @@ def guided_seed(
             f"(z = {centre[2]:.2f} m in the camera frame)."
         )
     u, v = intrinsics.project(centre)
-    margin = 2
-    if not (margin <= u < intrinsics.width - margin and margin <= v < intrinsics.height - margin):
+    inside_u = SEED_MARGIN <= u < intrinsics.width - SEED_MARGIN
+    if not (inside_u and SEED_MARGIN <= v < intrinsics.height - SEED_MARGIN):
         raise ElementError(
             f"{name} is not in view of the camera: its face projects to pixel "
             f"({u:.0f}, {v:.0f}), outside the {intrinsics.width}x{intrinsics.height} image."

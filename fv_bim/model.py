@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import warnings
 from pathlib import Path
 
@@ -48,14 +49,29 @@ __all__ = [
     "parts_of",
     "whole_of",
     "SCHEMAS",
+    "MAX_COORDINATE",
+    "MAX_PLACEMENT_DEPTH",
 ]
 
 #: The IFC schemas FrameVision reads (``Model.schema``).
 SCHEMAS = ("IFC2X3", "IFC4", "IFC4X3")
 
+#: Most IfcLocalPlacements above one product. Real exports nest a handful (site, building,
+#: storey, assembly, part); a deeper chain is a broken file, and IfcOpenShell's geometry
+#: would recurse along it.
+MAX_PLACEMENT_DEPTH = 1000
+
+#: Farthest (metres) a placement or a planned point may be from the project origin: a
+#: million kilometres is beyond any building, keeps registrations' sums finite and the
+#: D-READ weld keys (coordinate / 1e-9 m) inside int64.
+MAX_COORDINATE = 1e9
+
 _SPF_MAGIC = b"ISO-10303-21"
 _SPF_END = b"END-ISO-10303-21"
 _TAIL_BYTES = 4096
+_STRING_OR_COMMENT = re.compile(rb"'(?:[^']|'')*'|/\*.*?\*/", re.DOTALL)
+_DEFINED = re.compile(rb"(?:^|;)\s*#(\d+)\s*=")  # an instance begins the text or follows one
+_REFERENCE = re.compile(rb"#(\d+)(?!\d|\s*=)")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -64,6 +80,8 @@ class Model:
 
     ``unit_scale`` is metres per project length unit (0.001 for millimetres, 0.0254 for
     inches); ``unit_name`` is IfcOpenShell's full unit name ("MILLIMETRE", "INCH", ...).
+    ``repairs`` says what the file held that IfcOpenShell dropped on reading, so a file
+    written from ``file`` would differ from the input (:mod:`fv_bim.writeback` warns).
     Keep the Model alive as long as its entities are used: ``file`` owns them.
     """
 
@@ -72,6 +90,9 @@ class Model:
     schema: str
     unit_scale: float
     unit_name: str
+    #: What IfcOpenShell repaired on reading (duplicate ids, unknown or malformed entities,
+    #: references to entities the file does not define), as a phrase; "" if nothing.
+    repairs: str = ""
     _placements: dict = dataclasses.field(default_factory=dict, init=False, repr=False)
 
     def by_guid(self, global_id: str) -> ifcopenshell.entity_instance:
@@ -88,16 +109,23 @@ def open_model(path: str | os.PathLike) -> Model:
     """Open an IFC2X3, IFC4 or IFC4X3 STEP file and read its length unit.
 
     Raises :class:`ModelError` (one sentence) for a missing file, a file that is not IFC, a
-    truncated file and an unsupported schema. A project without a length unit is read in
-    metres (IFC's default), with an :class:`FvWarning` that says so.
+    truncated file, a missing or unsupported schema and a file without an IfcProject. A
+    project without a length unit is read in metres (IFC's default), with an
+    :class:`FvWarning` that says so.
     """
     path = Path(path)
     _check_spf(path)
     try:
         ifc = ifcopenshell.open(str(path))
     except ifcopenshell.SchemaError as error:
+        schema = _schema_of(error)
+        if not schema:
+            raise ModelError(
+                f"{path}: the file declares no schema (its FILE_SCHEMA is empty); "
+                f"expected one of {', '.join(SCHEMAS)}."
+            ) from None
         raise ModelError(
-            f"{path}: {_schema_of(error)} is not supported; expected one of {', '.join(SCHEMAS)}."
+            f"{path}: {schema} is not supported; expected one of {', '.join(SCHEMAS)}."
         ) from None
     except (ifcopenshell.Error, OSError) as error:
         raise ModelError(f"{path}: cannot be read as IFC ({error}).") from None
@@ -106,8 +134,20 @@ def open_model(path: str | os.PathLike) -> Model:
             f"{path}: schema {ifc.schema_identifier} is not supported; "
             f"expected one of {', '.join(SCHEMAS)}."
         )
+    if not ifc.by_type("IfcProject"):
+        raise ModelError(
+            f"{path}: the file has no IfcProject; expected one, which holds the units and "
+            "contexts every IFC file needs."
+        )
     unit_scale, unit_name = _length_unit(ifc, path)
-    return Model(file=ifc, path=path, schema=ifc.schema, unit_scale=unit_scale, unit_name=unit_name)
+    return Model(
+        file=ifc,
+        path=path,
+        schema=ifc.schema,
+        unit_scale=unit_scale,
+        unit_name=unit_name,
+        repairs=_repairs(path, ifc),
+    )
 
 
 def parts_of(element) -> list:
@@ -177,12 +217,33 @@ def placement_chain(product) -> tuple[tuple[int, str], ...]:
         ...  zip(placement_chain(f.createIfcMember(ObjectPlacement=own)), (own, up))]
         [True, True]
     """
-    chain = []
-    placement = product.ObjectPlacement
+    return tuple((p.id(), p.is_a()) for p in _placements_up(product.ObjectPlacement))
+
+
+def _placements_up(placement, *, where: str = "") -> list:
+    """The placement and those it is relative to, up to the world.
+
+    Walked in a loop, not recursively. A cycle, and a chain deeper than
+    :data:`MAX_PLACEMENT_DEPTH`, are refused with :class:`ElementError`; ``where`` (a file
+    name) begins its sentence.
+    """
+    chain, seen = [], set()
     while placement is not None:
-        chain.append((placement.id(), placement.is_a()))
+        problem = None
+        if placement.id() in seen:
+            problem = f"returns to #{placement.id()} (a cycle)"
+        elif len(chain) == MAX_PLACEMENT_DEPTH:
+            problem = f"is deeper than {MAX_PLACEMENT_DEPTH} placements"
+        if problem:
+            raise ElementError(
+                f"{where}{': ' if where else ''}#{chain[0].id()} {chain[0].is_a()}: its "
+                f"PlacementRelTo chain {problem}; expected a chain that ends at the world "
+                "coordinate system within a few placements."
+            )
+        seen.add(placement.id())
+        chain.append(placement)
         placement = placement.PlacementRelTo if placement.is_a("IfcLocalPlacement") else None
-    return tuple(chain)
+    return chain
 
 
 def axis_placement_matrix(placement, unit_scale: float) -> np.ndarray:
@@ -201,6 +262,10 @@ def axis_placement_matrix(placement, unit_scale: float) -> np.ndarray:
         [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 2.0], [0.0, 0.0, 0.0, 1.0]]
     """
     location = placement.Location
+    if location is None:
+        raise ElementError(
+            f"#{placement.id()}: {placement.is_a()} has no Location; expected an IfcCartesianPoint."
+        )
     if not location.is_a("IfcCartesianPoint"):
         raise ElementError(
             f"#{placement.id()}: {placement.is_a()} located by {location.is_a()} is not supported; "
@@ -249,19 +314,45 @@ def _orthonormal_axes(z, x, entity) -> tuple:
 
 
 def _object_placement(model: Model, placement) -> np.ndarray:
+    """The placement's matrix: its chain is walked up to the first cached (or the world)
+    placement, then composed downwards, caching each; a placement farther than
+    :data:`MAX_COORDINATE` (or not finite: numbers near 1e308 add up to infinity) is
+    refused."""
     cache = model._placements
-    key = placement.id()
-    cached = cache.get(key)
+    cached = cache.get(placement.id())
     if cached is not None:
         return cached
-    if placement.is_a("IfcLocalPlacement"):
-        local = axis_placement_matrix(placement.RelativePlacement, model.unit_scale)
-        parent = placement.PlacementRelTo
-        matrix = local if parent is None else _object_placement(model, parent) @ local
-    else:
-        matrix = _other_placement(model, placement)
-    cache[key] = matrix
+    pending = []
+    for step in _placements_up(placement, where=model.path.name):
+        if step.id() in cache:
+            break
+        pending.append(step)
+    matrix = cache.get(step.id())
+    for step in reversed(pending):
+        with np.errstate(over="ignore", invalid="ignore"):  # refused just below
+            matrix = _own_placement(model, step, matrix)
+        if not np.all(np.abs(matrix) <= MAX_COORDINATE):
+            raise ElementError(
+                f"{model.path.name}: #{step.id()} {step.is_a()} (with the placements it is "
+                "relative to) puts its products at coordinates that are not finite or farther "
+                f"than {MAX_COORDINATE:.0e} m from the project origin; expected the "
+                "coordinates of a building."
+            )
+        cache[step.id()] = matrix
     return matrix
+
+
+def _own_placement(model: Model, placement, parent: np.ndarray | None) -> np.ndarray:
+    if not placement.is_a("IfcLocalPlacement"):
+        return _other_placement(model, placement)
+    relative = placement.RelativePlacement
+    if relative is None:
+        raise ElementError(
+            f"{model.path.name}: #{placement.id()} IfcLocalPlacement has no RelativePlacement; "
+            "expected an IfcAxis2Placement."
+        )
+    local = axis_placement_matrix(relative, model.unit_scale)
+    return local if parent is None else parent @ local
 
 
 def _other_placement(model: Model, placement) -> np.ndarray:
@@ -291,6 +382,31 @@ def _check_spf(path: Path) -> None:
         raise ModelError(f"{path}: is not an IFC file; expected an ISO-10303-21 STEP file.")
     if _SPF_END not in tail:
         raise ModelError(f"{path}: the file is truncated; it does not end with END-ISO-10303-21.")
+
+
+def _repairs(path: Path, ifc: ifcopenshell.file) -> str:
+    """What the STEP text holds that the parsed file does not, as a phrase ("" if nothing).
+
+    IfcOpenShell keeps one of entities that share an id, drops unknown and malformed
+    entities, and leaves references to undefined ids empty; written again, such a file is
+    silently repaired. Counted from the ``#id=`` instances and ``#id`` references of the
+    text (quoted strings and comments left out).
+    """
+    text = _STRING_OR_COMMENT.sub(b" ", path.read_bytes().split(b"DATA;", 1)[-1])
+    defined = [int(i) for i in _DEFINED.findall(text)]
+    unique = set(defined)
+    held = sum(1 for _ in ifc)
+    undefined = {int(i) for i in _REFERENCE.findall(text)} - unique
+    found = [
+        f"{count} {one if count == 1 else many}"
+        for count, one, many in (
+            (len(defined) - len(unique), "entity with a repeated id", "entities with repeated ids"),
+            (len(unique) - held, "unknown or malformed entity", "unknown or malformed entities"),
+            (len(undefined), "reference to an undefined id", "references to undefined ids"),
+        )
+        if count > 0
+    ]
+    return ", ".join(found)
 
 
 def _schema_of(error: Exception) -> str:

@@ -143,7 +143,8 @@ def register_capture(
     from fv_vision.camera import sensor_for_device
     from fv_vision.filters import filter_capture
 
-    from .stakes import observe, read_observations, read_stakes, stakes_from_model
+    from .georef import stakes_from_model
+    from .stakes import observe, read_observations, read_stakes
 
     if depth is None:
         depth = filter_capture(capture)

@@ -116,7 +116,7 @@ def format_run(run: CheckRun) -> str:
             d = check.deviation
             label = f"{indent}{check.ifc_class} {check.name or check.global_id}"[:44]
             offset = " ".join(f"{1000 * c:6.1f}" for c in d.offset)
-            verdict = "yes" if d.within_tolerance else "NO"
+            verdict = "yes" if d.within_tolerance else f"NO ({d.state})"
             lines.append(
                 f"{label:<44} {1000 * d.hausdorff:9.1f} {1000 * d.mean:6.1f} "
                 f"{1000 * d.rms:6.1f} {offset:>22}  {verdict}"

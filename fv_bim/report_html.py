@@ -40,7 +40,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from fv_vision.overlay import colourise_depth
+from fv_vision.overlay import colorize_depth
 
 from .results import CheckRun, ElementCheck, deviation_state
 
@@ -69,7 +69,7 @@ def render_html(run: CheckRun, *, inputs: tuple = ()) -> str:
     """The report of ``run`` as one HTML document (a str), with nothing outside it."""
     checks = run.all_checks
     within = sum(c.deviation.within_tolerance for c in checks)
-    depth_rgb = colourise_depth(np.asarray(run.depth, np.float64))
+    depth_rgb = colorize_depth(np.asarray(run.depth, np.float64))
     sections = [_element_section(element, depth_rgb, run.tolerance) for element in run.elements]
     files = [
         str(p) for p in dict.fromkeys((run.model_path, run.capture_path, *inputs)) if p is not None
@@ -242,7 +242,7 @@ def _overlap(a, b) -> float:
 def depth_view_svg(check: ElementCheck, depth_rgb: np.ndarray) -> str:
     """Inline SVG: the colourised depth (an inline PNG) with the measured and planned outlines.
 
-    depth_rgb : (H, W, 3) uint8 RGB (fv_vision.overlay.colourise_depth). The picture is cut to
+    depth_rgb : (H, W, 3) uint8 RGB (fv_vision.overlay.colorize_depth). The picture is cut to
     the outlines with a margin; pixel (u, v)'s centre is at (u, v) as in DESIGN.md.
     """
     height, width = depth_rgb.shape[:2]

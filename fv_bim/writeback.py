@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -47,7 +48,7 @@ import ifcopenshell
 import ifcopenshell.api.pset
 import ifcopenshell.util.element
 
-from fv_vision.errors import FvError, OutputError
+from fv_vision.errors import FvError, FvWarning, ModelError, OutputError
 from fv_vision.output import atomic_path, check_output_path
 
 from .model import Model
@@ -72,6 +73,10 @@ def write_deviations(
     model. out_path : a ``.ifc`` path in an existing folder, not ``model.path`` and not any
     path in ``inputs`` (:class:`OutputError`). The path is checked before the model is touched;
     the file appears at once, complete, or not at all. Returns ``out_path`` as a Path.
+
+    A model IfcOpenShell repaired on reading (``model.repairs``) is written as repaired, so
+    the new file differs from the plan beyond the property sets: an :class:`FvWarning` says
+    so.
     """
     out = Path(out_path)
     if out.suffix.lower() != IFC_SUFFIX:
@@ -81,19 +86,28 @@ def write_deviations(
     annotate(model, checks)
     with atomic_path(out, inputs=guarded) as tmp:
         model.file.write(str(tmp))
+    if model.repairs:
+        warnings.warn(
+            f"the new IFC differs from {model.path.name} beyond {PSET_NAME}: IfcOpenShell "
+            f"repaired the plan on reading ({model.repairs}) and the repair was written.",
+            FvWarning,
+            stacklevel=2,
+        )
     return out
 
 
 def annotate(model: Model, checks: Sequence[ElementCheck]) -> list[ifcopenshell.entity_instance]:
     """Put ``FV_AsBuiltDeviation`` on each checked element of ``model.file``, in memory.
 
-    Every check is validated (element present, once; finite lengths) before the first edit,
-    so a refused call leaves the file as it was. Returns the property sets, in check order
-    (each assembly followed by its members).
+    Every check is validated (element present, once; finite lengths), and so is the file
+    (an IFC2X3 file must say who owns new entities), before the first edit, so a refused call
+    leaves the file as it was. Returns the property sets, in check order (each assembly
+    followed by its members).
     """
     flat = flatten_checks(checks)
     if not flat:
         raise FvError("write-back: no element checks were given; expected at least one.")
+    _check_owner(model)
     elements = [model.by_guid(check.global_id) for check in flat]
     properties = [pset_properties(model, check.deviation, label=check.global_id) for check in flat]
     return [
@@ -154,6 +168,24 @@ def read_deviation(model: Model, global_id: str) -> dict | None:
         if values.get(name) is not None:
             values[name] = _metres(values[name], model)
     return values
+
+
+def _check_owner(model: Model) -> None:
+    """IFC2X3 requires an IfcOwnerHistory on every new property set and relation, and
+    IfcOpenShell builds it from the file's IfcPersonAndOrganization and IfcApplication."""
+    if model.schema != "IFC2X3":
+        return
+    missing = [
+        name
+        for name in ("IfcPersonAndOrganization", "IfcApplication")
+        if not model.file.by_type(name)
+    ]
+    if missing:
+        raise ModelError(
+            f"{model.path.name}: is labelled IFC2X3 but has no {' and no '.join(missing)}, "
+            "from which IFC2X3 requires the owner history of new property sets (is it IFC4 "
+            "content labelled IFC2X3?); expected a complete IFC2X3 file."
+        )
 
 
 def _put_pset(model: Model, element, properties: dict) -> ifcopenshell.entity_instance:

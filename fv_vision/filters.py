@@ -39,6 +39,10 @@ from .errors import CaptureError, FvError
 
 __all__ = ["temporal_filter", "spatial_filter", "filter_capture", "default_fx"]
 
+# The median absolute deviation of normally distributed values is 0.6745 sigma: times this, a
+# MAD (or the median of absolute residuals about the fit) estimates sigma, unmoved by outliers.
+MAD_TO_SIGMA = 1.4826
+
 # The depth imagers of the D4xx family see about 87 degrees across; used for the noise
 # model when a caller gives no focal length.
 _D4XX_HFOV_DEG = 87.0

@@ -55,12 +55,13 @@ import numpy as np
 
 from .camera import Intrinsics
 from .errors import FvError, RegionError
+from .filters import MAD_TO_SIGMA
 from .geometry import signed_area
 
 if TYPE_CHECKING:
     from .plane import PlaneRegion
 
-__all__ = ["FrameOutline", "extract_outline", "outline_polygons"]
+__all__ = ["FrameOutline", "OutlineOptions", "extract_outline", "outline_polygons"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -114,24 +115,68 @@ class FrameOutline:
         }
 
 
+@dataclasses.dataclass(frozen=True)
+class OutlineOptions:
+    """How a region's outline is cleaned, traced and cut into straight sides (pixels).
+
+    fill_below : holes that enclose fewer px² are dropouts and are left out (400).
+    smooth : radius, pixels, of the square opening and closing (0 for none; 1).
+    epsilon : Douglas–Peucker tolerance, pixels; also the reach of the artefact tests (3.0).
+    min_side : shorter sides merge into one corner, pixels (8.0).
+    min_turn_deg : corners turning less are dropped (15.0).
+    corner_margin : boundary pixels this near a corner (plus 5 % of the side) are left out
+        of the side's line fit (2.0).
+    edge_offset : the mean inset, pixels, of boundary pixel centres inside an axis-aligned
+        edge (0.5 for a mask that holds the pixels whose centre is inside).
+    min_pixels : a smaller region is refused (100).
+
+    Raises :class:`~fv_vision.errors.FvError` naming the first option out of its range.
+
+    Example:
+        >>> OutlineOptions(epsilon=2.0).epsilon, OutlineOptions().min_pixels
+        (2.0, 100)
+    """
+
+    fill_below: int = 400
+    smooth: int = 1
+    epsilon: float = 3.0
+    min_side: float = 8.0
+    min_turn_deg: float = 15.0
+    corner_margin: float = 2.0
+    edge_offset: float = 0.5
+    min_pixels: int = 100
+
+    def __post_init__(self) -> None:
+        limits = {
+            "fill_below": (0, math.inf),
+            "smooth": (0, 50),
+            "epsilon": (0.1, 100.0),
+            "min_side": (0, math.inf),
+            "min_turn_deg": (0, 89.0),
+            "corner_margin": (0, math.inf),
+            "edge_offset": (0, 1.0),
+            "min_pixels": (1, math.inf),
+        }
+        for name, (low, high) in limits.items():
+            value = getattr(self, name)
+            integer = name in ("smooth", "min_pixels")
+            ok = isinstance(value, int | np.integer) if integer else isinstance(value, int | float)
+            if not ok or not low <= value <= high:
+                kind = "an integer" if integer else "a number"
+                raise FvError(f"{name}={value!r}: expected {kind} from {low} to {high}.")
+
+
 def extract_outline(
     region: PlaneRegion,
     intrinsics: Intrinsics,
     *,
-    fill_below: int = 400,
-    smooth: int = 1,
-    epsilon: float = 3.0,
-    min_side: float = 8.0,
-    min_turn_deg: float = 15.0,
-    corner_margin: float = 2.0,
-    edge_offset: float = 0.5,
-    min_pixels: int = 100,
+    options: OutlineOptions = OutlineOptions(),
 ) -> FrameOutline:
     """The outline of a grown plane region, its corners lifted onto the region's plane.
 
     region : a :class:`~fv_vision.plane.PlaneRegion` (mask (H, W) bool; plane ``normal``,
-    ``d``; ``seed`` (u, v)). intrinsics : the depth stream's, of size W x H. The options are
-    those of :func:`outline_polygons`. Raises :class:`RegionError` when the region cannot be
+    ``d``; ``seed`` (u, v)). intrinsics : the depth stream's, of size W x H. options : an
+    :class:`OutlineOptions`, as for :func:`outline_polygons`. Raises :class:`RegionError` when the region cannot be
     outlined or a corner's ray does not meet the plane in front of the camera.
 
     Example: a 0.2 m square 1 m in front of the camera.
@@ -162,18 +207,7 @@ def extract_outline(
         raise RegionError(
             f"region: the plane normal has length {np.linalg.norm(normal):.6f}; expected 1."
         )
-    outer_px, holes_px = outline_polygons(
-        mask,
-        seed=tuple(region.seed),
-        fill_below=fill_below,
-        smooth=smooth,
-        epsilon=epsilon,
-        min_side=min_side,
-        min_turn_deg=min_turn_deg,
-        corner_margin=corner_margin,
-        edge_offset=edge_offset,
-        min_pixels=min_pixels,
-    )
+    outer_px, holes_px = outline_polygons(mask, seed=tuple(region.seed), options=options)
     return FrameOutline(
         outer=_lift(outer_px, intrinsics, normal, d),
         holes=tuple(_lift(h, intrinsics, normal, d) for h in holes_px),
@@ -191,57 +225,33 @@ def outline_polygons(
     mask: np.ndarray,
     *,
     seed: tuple[int, int] | None = None,
-    fill_below: int = 400,
-    smooth: int = 1,
-    epsilon: float = 3.0,
-    min_side: float = 8.0,
-    min_turn_deg: float = 15.0,
-    corner_margin: float = 2.0,
-    edge_offset: float = 0.5,
-    min_pixels: int = 100,
+    options: OutlineOptions = OutlineOptions(),
 ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
     """The sub-pixel corner loops of a region mask: the 2-D part of :func:`extract_outline`.
 
     mask : (H, W) bool, the region; not modified.
     seed : (u, v); the component holding it is outlined (the nearest one when the seed is
         off the mask, the largest when None).
-    fill_below : holes that enclose fewer px² are dropouts and are left out.
-    smooth : radius, pixels, of the square opening and closing (0 for none).
-    epsilon : Douglas–Peucker tolerance, pixels; also the reach of the artefact tests.
-    min_side : shorter sides merge into one corner, pixels.
-    min_turn_deg : corners turning less are dropped.
-    corner_margin : boundary pixels this near a corner (plus 5 % of the side) are left out
-        of the side's line fit.
-    edge_offset : the mean inset, pixels, of boundary pixel centres inside an axis-aligned
-        edge (0.5 for a mask that holds the pixels whose centre is inside).
-    min_pixels : a smaller region is refused.
+    options : an :class:`OutlineOptions` (the defaults when not given).
 
     Returns the outer loop (K, 2) float64 (u, v) and a tuple of hole loops (M, 2); see the
     module docstring for their order. Raises :class:`RegionError` when the mask is not a
     2-D boolean array, is too small, or has no closed outline.
     """
-    _check_options(
-        fill_below=fill_below,
-        smooth=smooth,
-        epsilon=epsilon,
-        min_side=min_side,
-        min_turn_deg=min_turn_deg,
-        corner_margin=corner_margin,
-        edge_offset=edge_offset,
-        min_pixels=min_pixels,
+    if not isinstance(options, OutlineOptions):
+        raise FvError(f"options is {type(options).__name__}; expected OutlineOptions.")
+    image = _validate_mask(mask, seed, options.min_pixels)
+    cleaned, origin = _clean(image, seed, smooth=options.smooth, min_pixels=options.min_pixels)
+    loops = [loop + origin for loop in _trace(cleaned, options.fill_below)]
+    corners = dict(
+        epsilon=options.epsilon,
+        min_side=options.min_side,
+        min_turn=math.radians(options.min_turn_deg),
+        corner_margin=options.corner_margin,
+        edge_offset=options.edge_offset,
     )
-    image = _validate_mask(mask, seed, min_pixels)
-    cleaned, origin = _clean(image, seed, smooth=smooth, min_pixels=min_pixels)
-    loops = [loop + origin for loop in _trace(cleaned, fill_below)]
-    options = dict(
-        epsilon=epsilon,
-        min_side=min_side,
-        min_turn=math.radians(min_turn_deg),
-        corner_margin=corner_margin,
-        edge_offset=edge_offset,
-    )
-    outer = _loop_corners(loops[0], hole=False, **options)
-    holes = [_loop_corners(loop, hole=True, **options) for loop in loops[1:]]
+    outer = _loop_corners(loops[0], hole=False, **corners)
+    holes = [_loop_corners(loop, hole=True, **corners) for loop in loops[1:]]
     holes = [h for h in holes if h is not None]
     if outer is None:
         raise RegionError(
@@ -249,26 +259,6 @@ def outline_polygons(
         )
     holes.sort(key=lambda h: (round(float(h[:, 0].mean()), 6), float(h[:, 1].mean())))
     return outer, tuple(holes)
-
-
-def _check_options(**options) -> None:
-    limits = {
-        "fill_below": (0, math.inf),
-        "smooth": (0, 50),
-        "epsilon": (0.1, 100.0),
-        "min_side": (0, math.inf),
-        "min_turn_deg": (0, 89.0),
-        "corner_margin": (0, math.inf),
-        "edge_offset": (0, 1.0),
-        "min_pixels": (1, math.inf),
-    }
-    for name, value in options.items():
-        low, high = limits[name]
-        integer = name in ("smooth", "min_pixels")
-        ok = isinstance(value, int | np.integer) if integer else isinstance(value, int | float)
-        if not ok or not low <= value <= high:
-            kind = "an integer" if integer else "a number"
-            raise FvError(f"{name}={value!r}: expected {kind} from {low} to {high}.")
 
 
 def _validate_mask(mask: np.ndarray, seed: tuple[int, int] | None, min_pixels: int) -> np.ndarray:
@@ -491,10 +481,11 @@ def _corner_indices(
 ):
     """Indices into the loop of its corners, deterministic, in loop order; None if < 3."""
     approx = cv2.approxPolyDP(points.astype(np.int32).reshape(-1, 1, 2), epsilon, True)[:, 0, :]
-    keys = points[:, 0].astype(np.int64) * 1_000_003 + points[:, 1].astype(np.int64)
-    unique, first = np.unique(keys, return_index=True)
-    found = first[np.searchsorted(unique, approx[:, 0].astype(np.int64) * 1_000_003 + approx[:, 1])]
-    idx = sorted(set(found.tolist()))
+    # Each vertex approxPolyDP kept is a loop pixel; take the first place the loop visits it.
+    first: dict[tuple[int, int], int] = {}
+    for index, pixel in enumerate(map(tuple, points.astype(np.int64).tolist())):
+        first.setdefault(pixel, index)
+    idx = sorted({first[pixel] for pixel in map(tuple, approx.tolist())})
     while len(idx) >= 3:
         merged = _drop_flattest(points, idx, min_turn=min_turn)
         if merged is None:
@@ -612,7 +603,7 @@ def _fit_side(points: np.ndarray, start: int, end: int, margin: float):
     residual = (arc - centre) @ np.array([-direction[1], direction[0]])
     if np.abs(residual).max() > 1.0:
         deviation = np.abs(residual - np.median(residual))
-        keep = deviation <= max(1.0, 3.0 * 1.4826 * float(np.median(deviation)))
+        keep = deviation <= max(1.0, 3.0 * MAD_TO_SIGMA * float(np.median(deviation)))
         if keep.sum() >= 2:
             arc = arc[keep]
             centre, direction = _tls(arc)

@@ -21,15 +21,14 @@ import numpy as np
 from .errors import OutputError
 from .output import atomic_path
 
-__all__ = ["colourise_depth", "render_overlay", "write_png"]
+__all__ = ["colorize_depth", "render_overlay", "write_png"]
 
 _SUBPIXEL_BITS = 4
 _REGION_RGB = np.array([40, 220, 90], np.float64)
 _OUTLINE_RGB = (255, 255, 255)
-_PLANNED_RGB = (255, 60, 200)
 
 
-def colourise_depth(
+def colorize_depth(
     depth: np.ndarray, *, near: float | None = None, far: float | None = None
 ) -> np.ndarray:
     """(H, W) float64 metres, NaN = no data → (H, W, 3) uint8 RGB; no data is black.
@@ -53,21 +52,19 @@ def render_overlay(
     *,
     region_mask: np.ndarray | None = None,
     polygons: Sequence[np.ndarray] = (),
-    planned: Sequence[np.ndarray] = (),
     seed: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """The colourised depth with the region tinted and polygons drawn at sub-pixel precision.
 
     depth : (H, W) float64 metres, NaN = no data. region_mask : (H, W) bool.
-    polygons, planned : sequences of (K, 2) float (u, v) pixel loops; measured loops in white,
-    planned ones in magenta. Returns (H, W, 3) uint8 RGB.
+    polygons : a sequence of (K, 2) float (u, v) pixel loops, drawn in white with their
+    corners circled. Returns (H, W, 3) uint8 RGB.
     """
-    image = colourise_depth(depth)
+    image = colorize_depth(depth)
     if region_mask is not None:
         tinted = image.astype(np.float64)
         tinted[region_mask] = 0.45 * tinted[region_mask] + 0.55 * _REGION_RGB
         image = tinted.astype(np.uint8)
-    _draw_loops(image, planned, _PLANNED_RGB)
     _draw_loops(image, polygons, _OUTLINE_RGB, corners=True)
     if seed is not None:
         cv2.drawMarker(image, (int(seed[0]), int(seed[1])), (255, 255, 0), cv2.MARKER_CROSS, 12, 2)

@@ -52,7 +52,7 @@ import numpy as np
 
 from .camera import D455, Intrinsics, StereoSensor
 from .errors import FvWarning, RegionError, SeedError
-from .filters import _check_image
+from .filters import MAD_TO_SIGMA, _check_image
 
 __all__ = ["PlaneRegion", "grow_plane", "fit_plane"]
 
@@ -159,7 +159,7 @@ def _grow_at_radius(
     z, intrinsics, seed, sensor, normal_radius, *, k, max_angle_deg, noise, gap, max_iterations
 ) -> PlaneRegion:
     """One growth with normals from windows of ``4 normal_radius + 1`` pixels."""
-    image = _Scene.whole(z, intrinsics, sensor, normal_radius)
+    image = _DepthView.whole(z, intrinsics, sensor, normal_radius)
     normal, offset, measured = _fit_seed_window(image, seed, k)
     scale = _clamp_noise(measured) if noise is None else float(noise)
     # The seed window's plane is only good near the seed: the coarse pass takes at least the
@@ -220,7 +220,7 @@ class _Growth:
 
 
 def _grow(
-    scene: _Scene, seed: tuple[int, int], normal: np.ndarray, offset: float, settings: _Growth
+    scene: _DepthView, seed: tuple[int, int], normal: np.ndarray, offset: float, settings: _Growth
 ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
     """Grow, refit and repeat inside ``scene``: (mask, normal, d, noise scale), or None."""
     local = scene.local(seed)
@@ -238,7 +238,7 @@ def _grow(
         grown = _seed_component(candidates, scene.bridgeable, local, settings.gap)
         if _collapsed(grown, mask):
             break
-        if mask is not None and np.count_nonzero(grown ^ mask) <= 0.005 * grown.sum():
+        if mask is not None and np.count_nonzero(grown ^ mask) <= _SETTLED * grown.sum():
             mask = grown  # settled: the plane fitted to the last region stands
             break
         mask = grown
@@ -288,7 +288,7 @@ def _fit_columns(columns: np.ndarray) -> tuple[np.ndarray, float, float]:
     return normal + 0.0, offset, rms  # + 0.0 turns -0.0 into 0.0
 
 
-def _normal_noise_deg(image: _Scene, seed: tuple[int, int], scale: float) -> float:
+def _normal_noise_deg(image: _DepthView, seed: tuple[int, int], scale: float) -> float:
     """Three times the normals' angular noise at the seed's depth, degrees, at most 60.
 
     A normal is the difference of two (2r+1)^2 box means 2r pixels apart; with depth noise
@@ -303,7 +303,7 @@ def _normal_noise_deg(image: _Scene, seed: tuple[int, int], scale: float) -> flo
 
 
 def _coarse_region(
-    image: _Scene,
+    image: _DepthView,
     seed: tuple[int, int],
     normal: np.ndarray,
     offset: float,
@@ -329,7 +329,7 @@ def _coarse_region(
         grown = _seed_component(coarse.on_plane(normal, offset, sigmas), holes, local, gap)
         if _collapsed(grown, mask):
             break
-        settled = np.count_nonzero(grown ^ mask) <= 0.002 * grown.sum()
+        settled = np.count_nonzero(grown ^ mask) <= _SETTLED_COARSE * grown.sum()
         mask = grown
         normal, offset, _ = coarse.fit(mask)
         if settled:
@@ -353,7 +353,7 @@ _COARSE_PIXELS = 30_000
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class _Scene:
+class _DepthView:
     """A box of the depth image with what every growing step reads from it.
 
     Arrays are (h, w) for the box at ``origin`` = (row, column) in the (H, W) image;
@@ -377,7 +377,7 @@ class _Scene:
     @classmethod
     def whole(
         cls, z: np.ndarray, intrinsics: Intrinsics, sensor: StereoSensor, radius: int
-    ) -> _Scene:
+    ) -> _DepthView:
         rays, ray_x, ray_y = _rays(intrinsics)
         depth32 = z.astype(np.float32)
         # StereoSensor's noise is quadratic in depth, so sigma / z is linear in it.
@@ -394,7 +394,7 @@ class _Scene:
             radius=radius,
         )
 
-    def crop(self, box: tuple[slice, slice]) -> _Scene:
+    def crop(self, box: tuple[slice, slice]) -> _DepthView:
         """The scene inside ``box`` (rows, columns of this whole-image scene)."""
         if box == (slice(0, self.shape[0]), slice(0, self.shape[1])):
             return self
@@ -402,7 +402,7 @@ class _Scene:
         origin = (box[0].start, box[1].start)
         return dataclasses.replace(self, **fields, origin=origin)
 
-    def thin(self, factor: int) -> _Scene:
+    def thin(self, factor: int) -> _DepthView:
         """Every ``factor``-th pixel of each row and column of this whole-image scene."""
         if factor == 1:
             return self
@@ -518,7 +518,7 @@ class _Scene:
         index = np.flatnonzero(mask)
         index = index[:: max(1, len(index) // _STEERING_POINTS)]  # a median needs no more
         ratio = self.relative_error(normal, offset, index) / self.relative.take(index)
-        return float(1.4826 * np.median(np.abs(ratio)))
+        return float(MAD_TO_SIGMA * np.median(np.abs(ratio)))
 
 
 @functools.lru_cache(maxsize=4)
@@ -614,7 +614,7 @@ def _snap_seed(z: np.ndarray, seed: tuple[int, int], snap: int) -> tuple[int, in
 
 
 def _fit_seed_window(
-    scene: _Scene, seed: tuple[int, int], k: float
+    scene: _DepthView, seed: tuple[int, int], k: float
 ) -> tuple[np.ndarray, float, float]:
     """The plane around the seed and the noise it shows: (normal, d, noise scale).
 
@@ -639,7 +639,7 @@ def _fit_seed_window(
         # Pixels near the plane by the window's own robust spread. A window whose spread
         # jumps, or whose near pixels are less than half of it, reaches onto other surfaces
         # (round a thin board) and is not used; correlated noise grows it only slowly.
-        wider = max(1.4826 * float(np.median(ratio)), _NOISE_RANGE[0])
+        wider = max(MAD_TO_SIGMA * float(np.median(ratio)), _NOISE_RANGE[0])
         inside = area[ratio <= k * wider]
         if wider > 2.5 * spread or len(inside) < max(6, len(area) // 2):
             break
@@ -652,7 +652,7 @@ def _fit_seed_window(
     return normal, offset, measured
 
 
-def _window_pixels(scene: _Scene, seed: tuple[int, int], half: int) -> np.ndarray:
+def _window_pixels(scene: _DepthView, seed: tuple[int, int], half: int) -> np.ndarray:
     """Flat indices of the pixels with depth in the (2 half + 1)^2 window about the seed."""
     u, v = seed
     height, width = scene.shape
@@ -712,7 +712,7 @@ def _nearest_set(layer: np.ndarray, seed: tuple[int, int], reach: int) -> tuple[
 
 
 def _complete_edges(
-    mask: np.ndarray, on_plane: np.ndarray, scene: _Scene, seed: tuple[int, int], gap: int
+    mask: np.ndarray, on_plane: np.ndarray, scene: _DepthView, seed: tuple[int, int], gap: int
 ) -> np.ndarray:
     """Give back the pixels next to the region that lie on its plane.
 
@@ -732,6 +732,13 @@ def _touches_border(mask: np.ndarray, margin: int) -> bool:
 
 # A refit turning the plane by less than this (1°) keeps the last angle test.
 _REUSE_FACING_COS = math.cos(math.radians(1.0))
+
+# A pass has settled when it changes at most this share of the region's pixels: the next
+# refit would move the plane by less than the noise. A full-size pass costs much more and its
+# region's edges are completed afterwards, so 0.5 % is close enough there. The coarse pass
+# is cheap and its plane seeds every full-size pass, so it runs to 0.2 %.
+_SETTLED = 0.005
+_SETTLED_COARSE = 0.002
 
 # Points a refit during growth takes at most; the region's final plane is fitted to all.
 _STEERING_POINTS = 8000

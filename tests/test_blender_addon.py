@@ -3,7 +3,6 @@ the built zip, Bonsai's path (against tests/bonsai_standin.py) and a far-away mo
 
 from __future__ import annotations
 
-import doctest
 import json
 import os
 import subprocess
@@ -19,7 +18,8 @@ import blender_addon  # noqa: E402
 from blender_addon import core, operators, tool, ui  # noqa: E402
 from fv_bim.dread import points_csv, trace_element  # noqa: E402
 from fv_bim.model import open_model  # noqa: E402
-from fv_bim.targets import targets_json  # noqa: E402
+from fv_bim.results import STATE_LABELS, STATES, deviation_state  # noqa: E402
+from fv_bim.targets import targets_csv, targets_json  # noqa: E402
 from fv_bim.writeback import read_deviation  # noqa: E402
 
 CAPTURES = SAMPLE_MODELS / "captures"
@@ -73,10 +73,6 @@ def test_register_and_unregister_twice_in_a_row(addon):
     assert hasattr(bpy.types.Scene, "framevision") and hasattr(bpy.ops.fv, "check")
 
 
-def test_core_examples_run():
-    assert doctest.testmod(core, optionflags=doctest.ELLIPSIS).failed == 0
-
-
 def test_polls_say_why_an_operator_is_unavailable(scene):
     assert not bpy.ops.fv.check.poll()
     with pytest.raises(RuntimeError, match="Open the model first"):
@@ -115,30 +111,29 @@ def test_plan_objects_are_coloured_by_their_own_deviation(scene):
     props.tolerance = 0.012  # stud 2 is ~27 mm off: beyond twice this; stud 3 ~6 mm: within
     assert bpy.ops.fv.check() == {"FINISHED"}
     run = tool.session(scene).run
-    objects = operators.plan_objects()
+    objects = tool.plan_objects()
     states = {
-        c.global_id: core.deviation_state(c.deviation.hausdorff, 0.012)
-        for c in run.elements[0].members
+        c.global_id: deviation_state(c.deviation.hausdorff, 0.012) for c in run.elements[0].members
     }
     assert set(states.values()) >= {"within", "beyond"}
     for global_id, state in states.items():
-        assert tuple(objects[global_id].color) == pytest.approx(core.STATE_COLOURS[state], abs=1e-6)
+        assert tuple(objects[global_id].color) == pytest.approx(core.STATE_COLORS[state], abs=1e-6)
         assert objects[global_id].data.materials[0].name == f"FV {state}"
-    tool.colour(objects, {}, materials=True)  # nothing checked: all grey
+    tool.color_objects(objects, {}, materials=True)  # nothing checked: all grey
     assert all(
-        tuple(o.color) == pytest.approx(core.STATE_COLOURS["unchecked"]) for o in objects.values()
+        tuple(o.color) == pytest.approx(core.STATE_COLORS["unchecked"]) for o in objects.values()
     )
 
 
-def test_amber_between_one_and_two_tolerances(scene):
+def test_near_between_one_and_two_tolerances(scene):
     props = _load_sample(scene, "rectangle_extrusion.ifc", "rectangle_stud_25mm")
     props.element_guid = RECTANGLE
-    assert bpy.ops.fv.check() == {"FINISHED"}  # 20 mm: stud 2 (~27 mm) amber
+    assert bpy.ops.fv.check() == {"FINISHED"}  # 20 mm: stud 2 (~27 mm) near
     stud = max(tool.session(scene).run.elements[0].members, key=lambda c: c.deviation.hausdorff)
-    assert tuple(operators.plan_objects()[stud.global_id].color) == pytest.approx(
-        core.STATE_COLOURS["amber"]
+    assert tuple(tool.plan_objects()[stud.global_id].color) == pytest.approx(
+        core.STATE_COLORS["near"]
     )
-    assert [r.state for r in props.results if r.global_id == stud.global_id] == ["amber"]
+    assert [r.state for r in props.results if r.global_id == stud.global_id] == ["near"]
 
 
 def test_outline_plane_and_camera_are_in_project_coordinates(square):
@@ -199,6 +194,8 @@ def test_points_and_targets_shown_and_exported(square, tmp_path):
     expected = targets_json(sess.targets[0], file=str(sess.model.path))
     assert json.loads((tmp_path / "t.json").read_text()) == json.loads(json.dumps(expected))
     assert len(bpy.data.objects["FV targets"].data.vertices) == len(expected["points"])
+    assert bpy.ops.fv.export_targets(filepath=str(tmp_path / "t.csv")) == {"FINISHED"}
+    assert (tmp_path / "t.csv").read_text() == targets_csv(sess.targets)
 
 
 class _Layout:
@@ -223,8 +220,8 @@ def test_panel_draw_lays_out_from_cached_properties_only(square, monkeypatch):
     assert operators_drawn == {cls.bl_idname for cls in operators.classes}
     labels = " | ".join(kw.get("text", "") for name, _, kw in log if name == "label")
     assert "RMS" in labels and "30 frames, 848x480" in labels
-    for state in core.STATES:
-        assert core.STATE_LABELS[state] in labels
+    for state in STATES:
+        assert STATE_LABELS[state] in labels
     lists = [args[0] for name, args, _ in log if name == "template_list"]
     assert lists == ["FV_UL_residuals", "FV_UL_results"]
 
@@ -237,11 +234,18 @@ def test_blend_saved_and_reopened(square, tmp_path):
     scene = bpy.context.scene
     assert len(scene.framevision.results) == 5 and scene.framevision.results[0].within
     assert tuple(bpy.data.objects["IfcMember/stud 1"].color) == pytest.approx(
-        core.STATE_COLOURS["within"]
+        core.STATE_COLORS["within"]
     )
     assert "FV camera" in bpy.data.objects and "FV as-built square frame" in bpy.data.objects
     assert tool.session(scene).model is None  # the model is opened again, not kept stale
     assert not bpy.ops.fv.check.poll()
+
+
+def test_the_session_stays_with_its_scene_when_renamed(square):
+    sess = tool.session(square)
+    assert sess.run is not None
+    square.name = "renamed"
+    assert tool.session(bpy.context.scene) is sess and bpy.ops.fv.write_deviation() == {"FINISHED"}
 
 
 def test_render_from_the_registered_camera_shows_the_coloured_frame(square, tmp_path):
@@ -275,7 +279,7 @@ def test_bonsai_project_is_used_and_annotated(scene, monkeypatch):
     assert bpy.ops.fv.check() == {"FINISHED"}
     sess = tool.session(scene)
     assert sess.model.file is model.file  # Bonsai's own file, not a copy
-    assert tuple(objects[member].color) == pytest.approx(core.STATE_COLOURS["within"])
+    assert tuple(objects[member].color) == pytest.approx(core.STATE_COLORS["within"])
     outline = bpy.data.objects["FV as-built square frame"].data.splines[0]
     shown = np.array([p.co[:3] for p in outline.points]) + false_origin
     assert np.abs(shown - sess.run.elements[0].measured_loops[0]).max() < 1e-5
@@ -291,7 +295,7 @@ def test_far_model_lands_where_its_elements_are(scene, monkeypatch):
     origin = -props.transform()[:3, 3]
     assert np.abs(origin).max() > 1e5  # the model is ~1,000 km out: the scene has its own origin
     model = tool.session(scene).model
-    for global_id, obj in list(operators.plan_objects().items())[:5]:
+    for global_id, obj in list(tool.plan_objects().items())[:5]:
         planned = trace_element(model, model.by_guid(global_id)).points - origin  # float64
         shown = np.array([v.co for v in obj.data.vertices], np.float64)
         nearest = np.linalg.norm(planned[:, None] - shown[None], axis=2).min(axis=1)

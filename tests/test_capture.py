@@ -20,7 +20,15 @@ from fv_vision.camera import Intrinsics
 from fv_vision.capture import Capture, load_capture, record_capture, save_capture
 from fv_vision.errors import CaptureError, OutputError
 
-rs = pytest.importorskip("pyrealsense2")
+try:
+    import pyrealsense2 as rs
+except ImportError:
+    rs = None
+
+# Only recordings and cameras need pyrealsense2; the .npz and PNG tests run without it.
+needs_realsense = pytest.mark.skipif(
+    rs is None, reason="pyrealsense2 is not installed (pip install 'framevision[realsense]')"
+)
 
 # float32-exact values, so a .db3 (which stores float32) gives them back unchanged.
 CAM = Intrinsics(
@@ -134,6 +142,7 @@ def test_npz_single_frame_and_max_frames(tmp_path):
 # --- .db3 / .bag ---------------------------------------------------------------------------------
 
 
+@needs_realsense
 def test_db3_round_trip_through_software_device(recorded_db3):
     original, path = recorded_db3
     assert [p.name for p in path.parent.iterdir()] == ["scan.db3"]
@@ -147,12 +156,14 @@ def test_db3_round_trip_through_software_device(recorded_db3):
     np.testing.assert_allclose(loaded.timestamps, original.timestamps)
 
 
+@needs_realsense
 def test_db3_max_frames(recorded_db3):
     original, path = recorded_db3
     loaded = load_capture(path, max_frames=4)
     assert np.array_equal(loaded.depth, original.depth[:4])
 
 
+@needs_realsense
 def test_real_d435_recording(d435_bag):
     capture = load_capture(d435_bag)
     # The bag holds depth frames 169 and 170; a pipeline playback returns only the second.
@@ -173,6 +184,7 @@ def test_real_d435_recording(d435_bag):
     assert 0.3 < lit.mean() and np.all(capture.depth.any(axis=0)[lit])
 
 
+@needs_realsense
 def test_recording_without_depth_stream(tmp_path):
     path = tmp_path / "color_only.db3"
     device = rs.software_device()
@@ -199,13 +211,17 @@ def test_recording_without_depth_stream(tmp_path):
     _bad(path, "no depth stream")
 
 
-def test_recording_needs_pyrealsense2(tmp_path, monkeypatch, recorded_db3):
+def test_recording_needs_pyrealsense2(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "pyrealsense2", None)
-    message = _bad(recorded_db3[1], "pip install 'framevision[realsense]'")
+    recording = tmp_path / "scan.db3"
+    recording.write_bytes(b"\x00" * 64)  # never opened: the import fails first
+    message = _bad(recording, "pip install 'framevision[realsense]'")
     assert "pyrealsense2" in message
+    out = tmp_path / "out"
+    out.mkdir()
     with pytest.raises(CaptureError, match="framevision\\[realsense\\]"):
-        save_capture(_capture(), tmp_path / "x.db3")
-    assert not list(tmp_path.iterdir())
+        save_capture(_capture(), out / "x.db3")
+    assert not list(out.iterdir())
 
 
 # --- PNG folder ----------------------------------------------------------------------------------
@@ -249,7 +265,14 @@ def test_missing_and_unknown_files(tmp_path):
     assert all(kind in message for kind in (".npz", ".bag", ".db3", "PNG"))
 
 
-@pytest.mark.parametrize("suffix", [".npz", ".db3", ".bag"])
+@pytest.mark.parametrize(
+    "suffix",
+    [
+        ".npz",
+        pytest.param(".db3", marks=needs_realsense),
+        pytest.param(".bag", marks=needs_realsense),
+    ],
+)
 def test_unreadable_files(tmp_path, suffix):
     path = tmp_path / f"garbage{suffix}"
     path.write_bytes(b"\x00not a capture" * 50)
@@ -337,10 +360,11 @@ def test_bad_arguments(tmp_path):
 
 # --- recording and the command line --------------------------------------------------------
 
-_camera_connected = len(rs.context().query_devices()) > 0
+_camera_connected = rs is not None and len(rs.context().query_devices()) > 0
 no_camera = pytest.mark.skipif(_camera_connected, reason="a RealSense camera is connected")
 
 
+@needs_realsense
 @no_camera
 def test_record_without_camera(tmp_path):
     with pytest.raises(CaptureError, match="^no RealSense camera is connected; "):
@@ -348,11 +372,15 @@ def test_record_without_camera(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@needs_realsense
 @no_camera
 def test_cli_capture_without_camera(tmp_path):
     out = tmp_path / "x.npz"
     result = subprocess.run(
-        ["fv", "capture", "-o", str(out)], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "fv_bim.cli", "capture", "-o", str(out)],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert result.returncode == 2
     lines = result.stderr.splitlines()

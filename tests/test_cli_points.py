@@ -8,12 +8,13 @@ import re
 import subprocess
 import sys
 
+import ifcopenshell
+import ifcopenshell.geom
 import numpy as np
 import pytest
 from conftest import shared_data
 
 from fv_bim.cli import main
-from fv_bim.dread import trace_model
 from fv_bim.model import open_model
 
 MINIMAL = "ifc/IOSfiles_539--rotated-studs--minimal-reproducible--augmented.ifc"
@@ -21,8 +22,10 @@ BOTTOM_PLATE = "3pruHvdPXEoeVAWsQGOUqg"  # IfcMember 'Bunnsvill' of the minimal 
 
 
 def fv(*args: str) -> subprocess.CompletedProcess:
-    """Run the installed ``fv`` command (the real entry point) and capture its output."""
-    return subprocess.run(["fv", *args], capture_output=True, text=True, timeout=120)
+    """Run ``fv`` (the real entry point, as its own process) and capture its output."""
+    return subprocess.run(
+        [sys.executable, "-m", "fv_bim.cli", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def fv_here(capsys, *args: str) -> subprocess.CompletedProcess:
@@ -39,7 +42,15 @@ def assert_one_line_error(result: subprocess.CompletedProcess, pattern: str) -> 
     assert re.search(pattern, lines[0]), lines[0]
 
 
-def test_json_is_the_points_contract_and_matches_the_library(tmp_path):
+def _geom_vertices(ifc, element) -> np.ndarray:
+    """IfcOpenShell's own mesh of ``element``: (N, 3) float64 vertices, metres, world frame."""
+    settings = ifcopenshell.geom.settings()
+    settings.set("use-world-coords", True)
+    shape = ifcopenshell.geom.create_shape(settings, element)
+    return np.asarray(shape.geometry.verts, dtype=float).reshape(-1, 3)
+
+
+def test_json_is_the_points_contract_and_matches_the_ifc(tmp_path):
     model_path = shared_data(MINIMAL)
     out = tmp_path / "points.json"
     result = fv("points", str(model_path), "--json", str(out))
@@ -47,17 +58,27 @@ def test_json_is_the_points_contract_and_matches_the_library(tmp_path):
     payload = json.loads(out.read_text())
     assert set(payload) == {"file", "schema", "unit_scale", "elements", "skipped"}
     assert (payload["schema"], payload["unit_scale"]) == ("IFC4", 0.001)
-    traced, skipped = trace_model(open_model(model_path))
-    assert [e["global_id"] for e in payload["elements"]] == [e.global_id for e in traced]
-    for written, element in zip(payload["elements"], traced, strict=True):
+    # Read the file with IfcOpenShell alone: 12 members with a body, one assembly without.
+    ifc = ifcopenshell.open(str(model_path))
+    members = ifc.by_type("IfcMember")
+    assembly = ifc.by_type("IfcElementAssembly")[0]
+    assert len(members) == 12
+    assert [e["global_id"] for e in payload["elements"]] == [m.GlobalId for m in members]
+    for written, member in zip(payload["elements"], members, strict=True):
         assert set(written) == {"global_id", "ifc_class", "name", "source", "points"}
         assert (written["ifc_class"], written["name"], written["source"]) == (
-            element.ifc_class,
-            element.name,
-            element.source,
+            "IfcMember",
+            member.Name,
+            "extrusion",
         )
-        np.testing.assert_array_equal(np.array(written["points"]), element.points)  # full precision
-    assert payload["skipped"] == [{"global_id": g, "reason": r} for g, r in skipped]
+        # A rectangle profile extruded: its 8 box corners, where IfcOpenShell's mesh has them.
+        points, mesh = np.array(written["points"]), _geom_vertices(ifc, member)
+        assert points.shape == (8, 3)
+        gaps = np.linalg.norm(points[:, None, :] - mesh[None, :, :], axis=2)
+        assert gaps.min(axis=1).max() < 1e-6 and gaps.min(axis=0).max() < 1e-6
+    plate = next(e for e in payload["elements"] if e["global_id"] == BOTTOM_PLATE)
+    assert np.array(plate["points"])[:, 2].max() == pytest.approx(0.036, abs=1e-12)
+    assert [s["global_id"] for s in payload["skipped"]] == [assembly.GlobalId]
     summary = result.stdout.strip().splitlines()[-1]
     assert re.fullmatch(
         r"IOSfiles_539--rotated-studs--minimal-reproducible--augmented\.ifc: 12 elements "

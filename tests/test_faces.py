@@ -216,3 +216,17 @@ def test_a_moved_frame_keeps_its_face(axis, angle, offset):
     assert len(face.outer) == 4 and len(face.holes) == 1 and len(face.holes[0]) == 4
     assert face.area == pytest.approx(0.8**2 - 0.622**2, abs=1e-6)
     np.testing.assert_allclose(face.normal, rotation @ [0, -1, 0], atol=1e-9)
+
+
+def test_a_union_geos_refuses_is_an_element_error_naming_the_members(monkeypatch):
+    """GEOS raises for topologies it cannot handle (the fuzz run met them far out); the user
+    gets the members in one sentence, not a GEOSException."""
+
+    def refuse(polygons):
+        raise shapely.errors.GEOSException("TopologyException: side location conflict")
+
+    monkeypatch.setattr("fv_bim.faces.unite", refuse)
+    ring = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=float)
+    group = group_faces([("m1", (ring,)), ("m2", (ring + [1, 0, 0],))])[0]
+    with pytest.raises(ElementError, match="faces of m1, m2 cannot be united"):
+        face_polygon(group)

@@ -11,10 +11,16 @@ import ifcopenshell.util.placement
 import numpy as np
 import pytest
 from conftest import SHARED_DATA, shared_data
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from fv_bim.model import axis_placement_matrix, open_model, placement_chain, placement_matrix
+from fv_bim.model import (
+    MAX_PLACEMENT_DEPTH,
+    axis_placement_matrix,
+    open_model,
+    placement_chain,
+    placement_matrix,
+)
 from fv_vision.errors import ElementError, FvWarning, ModelError
 
 MINIMAL_539 = "ifc/IOSfiles_539--rotated-studs--minimal-reproducible--augmented.ifc"
@@ -185,8 +191,7 @@ def test_axis_placements_are_right_handed_rotations_along_their_axis(axis, ref, 
     f = ifcopenshell.file(schema="IFC4")
     a = np.array(axis) / np.linalg.norm(axis)
     r = np.array(ref) / np.linalg.norm(ref)
-    if abs(np.dot(a, r)) > 0.99:
-        return
+    assume(abs(np.dot(a, r)) <= 0.99)  # a reference along the axis gives no x direction
     placement = f.createIfcAxis2Placement3D(
         f.createIfcCartesianPoint(origin), f.createIfcDirection(axis), f.createIfcDirection(ref)
     )
@@ -197,3 +202,17 @@ def test_axis_placements_are_right_handed_rotations_along_their_axis(axis, ref, 
     np.testing.assert_allclose(rotation[:, 2], a, atol=1e-12)
     assert np.dot(rotation[:, 0], r) > 0
     np.testing.assert_allclose(matrix[:3, 3], np.array(origin) * 0.001, rtol=1e-15, atol=1e-12)
+
+
+def test_placement_cycle_and_endless_chain_are_refused_not_recursed():
+    f = ifcopenshell.file(schema="IFC4")
+    where = f.createIfcAxis2Placement3D(f.createIfcCartesianPoint((0.0, 0.0, 0.0)))
+    looped = f.createIfcLocalPlacement(None, where)
+    looped.PlacementRelTo = f.createIfcLocalPlacement(looped, where)
+    with pytest.raises(ElementError, match="a cycle"):
+        placement_chain(f.createIfcMember(ObjectPlacement=looped))
+    deep = None
+    for _ in range(MAX_PLACEMENT_DEPTH + 1):
+        deep = f.createIfcLocalPlacement(deep, where)
+    with pytest.raises(ElementError, match=f"deeper than {MAX_PLACEMENT_DEPTH}"):
+        placement_chain(f.createIfcMember(ObjectPlacement=deep))

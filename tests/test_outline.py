@@ -17,7 +17,7 @@ from fv_vision.camera import Intrinsics
 from fv_vision.errors import FvError, FvWarning, RegionError
 from fv_vision.extract import extract_frame
 from fv_vision.metrics import hausdorff, match_vertices
-from fv_vision.outline import FrameOutline, extract_outline, outline_polygons
+from fv_vision.outline import FrameOutline, OutlineOptions, extract_outline, outline_polygons
 
 SHAPE = (240, 320)
 
@@ -142,8 +142,8 @@ def test_edges_along_pixel_rows_and_diagonals_within_half_a_pixel(angle, offset)
 
 def test_edge_offset_moves_every_side_outwards():
     mask = render(SHAPE, rectangle(150.0, 100.0, 20.0, (160, 120)))
-    inner, _ = outline_polygons(mask, edge_offset=0.0)
-    outer, _ = outline_polygons(mask, edge_offset=0.5)
+    inner, _ = outline_polygons(mask, options=OutlineOptions(edge_offset=0.0))
+    outer, _ = outline_polygons(mask, options=OutlineOptions(edge_offset=0.5))
     assert abs(shoelace(outer)) > abs(shoelace(inner))
 
 
@@ -367,10 +367,12 @@ def test_real_d435_wall_outline_loops_are_simple_and_cover_the_region(d435_bag):
     [{"epsilon": 0.0}, {"smooth": -1}, {"smooth": 1.5}, {"edge_offset": 2.0}, {"min_turn_deg": 95}],
 )
 def test_bad_options_are_refused_naming_the_option(option):
-    mask = render(SHAPE, rectangle(100.0, 80.0, 10.0, (160, 120)))
     (name,) = option
     with pytest.raises(FvError, match=f"^{name}="):
-        outline_polygons(mask, **option)
+        OutlineOptions(**option)
+    mask = render(SHAPE, rectangle(100.0, 80.0, 10.0, (160, 120)))
+    with pytest.raises(FvError, match="^options is dict; expected OutlineOptions"):
+        outline_polygons(mask, options=option)
 
 
 def test_a_side_bent_by_a_side_face_sliver_keeps_the_pentagons_corners():

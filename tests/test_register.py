@@ -98,6 +98,20 @@ def staked(n: int, *, noise: float = 0.0015, seed: int = 4):
     return dict(zip(names, camera, strict=True)), dict(zip(names, project, strict=True))
 
 
+def fits_without(camera, project, left_out: str, *, max_rms: float) -> bool:
+    """Whether the stakes other than ``left_out`` fit one rigid motion within ``max_rms``."""
+    try:
+        register(
+            {k: v for k, v in camera.items() if k != left_out},
+            {k: v for k, v in project.items() if k != left_out},
+            max_rms=max_rms,
+            outlier=1.0,
+        )
+    except RegistrationError:
+        return False
+    return True
+
+
 def assert_near_truth(fit: Registration, limit: float = 0.008) -> None:
     """The fit places points of the working volume (1-3 m in front) within ``limit``."""
     grid = np.stack(np.meshgrid([-1.0, 1.0], [-0.7, 0.7], [1.0, 3.0]), axis=-1).reshape(-1, 3)
@@ -208,8 +222,21 @@ def test_a_typo_in_any_direction_among_five_or_more_stakes_is_found(n, wrong, di
     camera, project = staked(n, seed=seed)
     name = f"S{wrong + 1}"
     project[name] = project[name] + 0.1 * np.asarray(direction) / np.linalg.norm(direction)
-    with pytest.warns(FvWarning, match=f"stake {name} is left out"):
-        fit = register(camera, project)
+    try:
+        with pytest.warns(FvWarning, match=f"stake {name} is left out"):
+            fit = register(camera, project)
+    except RegistrationError as refused:
+        # Refused only where the stakes truly cannot tell: some near-collinear three of them
+        # leave a turn free that carries the typo, so leaving out another stake instead
+        # fits (within the limit / 5 the refusal uses) as well. Never the wrong stake blamed.
+        assert f" {name}," in f" {str(refused).split(' is wrong')[0]}," and "survey" in str(refused)
+        rivals = [
+            other
+            for other in camera
+            if other != name and fits_without(camera, project, other, max_rms=0.005)
+        ]
+        assert rivals, "refused although no other stake can be left out instead"
+        return
     assert fit.rejected == (name,)
     assert_near_truth(fit)
 

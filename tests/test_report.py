@@ -22,7 +22,13 @@ from conftest import SAMPLE_MODELS
 from fv_bim.dread import trace_element
 from fv_bim.faces import frame_face, frame_members
 from fv_bim.model import open_model, placement_matrix
-from fv_bim.report import REPORT_VERSION, report_json, write_report_html, write_report_json
+from fv_bim.report import (
+    REPORT_VERSION,
+    format_run,
+    report_json,
+    write_report_html,
+    write_report_json,
+)
 from fv_bim.report_html import COLOURS, plan_view_svg
 from fv_bim.results import PSET_LENGTHS, CheckRun, Deviation, ElementCheck, Registration
 from fv_vision.errors import FvError, OutputError
@@ -289,3 +295,14 @@ def test_chromium_shows_the_banner_and_the_pictures(request, verdict, tmp_path):
     hsv = cv2.cvtColor(cv2.imread(str(png))[150:], cv2.COLOR_BGR2HSV)
     colourful = (hsv[..., 1] > 120) & (hsv[..., 2] > 60)
     assert colourful.sum() > 100_000, "the depth picture is not on the page"
+
+
+def test_the_terminal_table_reads_each_state_the_html_and_add_on_show(failing_run):
+    # The rail is 27 mm off against 20 mm: beyond the tolerance, within twice it ("near").
+    table = format_run(failing_run).splitlines()
+    rail = failing_run.elements[0].members[0]
+    (row,) = [line for line in table if (rail.name or rail.global_id) in line]
+    assert row.rstrip().endswith(f"NO ({rail.deviation.state})") and rail.deviation.state == "near"
+    frame = [line for line in table if "IfcElementAssembly" in line]
+    assert frame[0].rstrip().endswith("yes")
+    assert table[-1].startswith("FAIL: 1 of 5")

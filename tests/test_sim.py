@@ -236,7 +236,8 @@ def test_noise_free_render_is_the_geometric_depth():
     rays = CAM.rays(u.astype(float), v.astype(float))
     normal, centre = pose[:3, 2], pose[:3, 3]
     expected = (normal @ centre) / (rays @ normal)  # ray-plane intersection, z of a z=1 ray
-    np.testing.assert_array_equal(depth[0][v, u], np.round(expected * 1000).astype(np.uint16))
+    # Within one 1 mm depth unit: a value on a rounding tie may go either way on another CPU.
+    np.testing.assert_allclose(depth[0][v, u], np.round(expected * 1000), rtol=0, atol=1)
     wall = scene.surface == sim.SURFACES.index("wall")
     assert np.all(depth[0][wall] == 2500)
     assert np.count_nonzero(depth[0]) == depth[0].size  # no dropout, no shadow
@@ -434,13 +435,29 @@ def test_result_is_a_d455_capture_with_its_truth():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"pose": np.eye(3)}, "pose (local -> camera): is not a 4x4"),
-        ({"pose": np.diag([2.0, 1.0, 1.0, 1.0])}, "pose is not a rigid transform"),
+        (
+            {"pose": np.eye(3)},
+            r"^pose \(local -> camera\): is not a 4x4 matrix of finite numbers \(shape \(3, 3\)\)\.$",
+        ),
+        (
+            {"pose": np.diag([2.0, 1.0, 1.0, 1.0])},
+            r"^pose \(local -> camera\): the 3x3 part is not a rotation; expected a rigid",
+        ),
         ({"frames": 0}, "frames is 0"),
         ({"wall_distance": -1.0}, "wall_distance is -1.0"),
         ({"shadow": True}, "unknown model option 'shadow'"),
         ({"flying": 1.5}, "flying is 1.5"),
         ({"min_z": 3.0, "max_z": 2.0}, "max_z is 2.0"),
+        # Hostile sizes are refused before anything is allocated (else a MemoryError).
+        ({"frames": 10**9}, r"^frames is 1000000000; expected at most 300\.$"),
+        (
+            {"intrinsics": sim.d455_intrinsics(100_000, 100_000)},
+            r"^intrinsics are for 100000 x 100000 pixels; expected at most 4096 pixels a side\.$",
+        ),
+        (
+            {"intrinsics": sim.d455_intrinsics(4096, 4096), "frames": 300},
+            r"^frames is 300 of 4096 x 4096 pixels; expected at most 276,480,000 depth values",
+        ),
     ],
 )
 def test_bad_arguments_are_one_clear_error(kwargs, message):
@@ -458,14 +475,23 @@ def test_stake_is_a_new_surface_after_the_old_ones():
     assert sim.SURFACES == ("none", "wall", "front", "side", "back", "stake")
 
 
-def test_one_solid_scene_is_the_single_frame_capture_bit_for_bit():
-    shape, pose = sim.paper_frame("rectangle"), sim.pose_facing(1.8, yaw_deg=20)
-    single = sim.simulate_capture(shape, pose, frames=2, intrinsics=SMALL, seed=5)
-    scene = sim.simulate_scene([(shape, pose)], frames=2, intrinsics=SMALL, seed=5)
-    assert np.array_equal(single.capture.depth, scene.capture.depth)
-    assert np.array_equal(single.surface, scene.surface)
-    assert np.array_equal(single.capture.color, scene.capture.color)
-    assert np.array_equal(scene.owner >= 0, single.surface > WALL)
+def test_one_solid_scene_renders_the_plane_the_pinhole_model_predicts():
+    # A board turned 20 degrees: its depth changes across the view, so a wrong ray, pose or
+    # intrinsic shows. Expected: the pinhole ray (u - ppx) / fx, (v - ppy) / fy, 1 meeting the
+    # board's plane (normal n through the pose's origin c) at z = n.c / n.ray.
+    shape, pose = board(1.0, 0.6), sim.pose_facing(1.8, yaw_deg=20)
+    scene = sim.simulate_scene(
+        [(shape, pose)], frames=2, intrinsics=SMALL, noise=False, wall_distance=None
+    )
+    normal, origin = pose[:3, 2], pose[:3, 3]
+    for u, v in [(85, 48), (106, 60), (125, 70)]:
+        ray = np.array([(u - SMALL.ppx) / SMALL.fx, (v - SMALL.ppy) / SMALL.fy, 1.0])
+        z = (normal @ origin) / (normal @ ray)
+        assert scene.surface[v, u] == FRONT and scene.owner[v, u] == 0
+        assert scene.true_depth[v, u] == pytest.approx(z, abs=1e-9)
+        # Reported depth is the geometric depth rounded to the 1 mm depth unit.
+        assert np.all(np.abs(scene.capture.depth[:, v, u] * 0.001 - z) <= 0.0005 + 1e-9)
+    assert np.all(scene.owner[scene.surface == 0] == -1)
 
 
 def test_two_solids_render_as_the_union_of_each_alone_where_they_do_not_overlap():
@@ -477,7 +503,10 @@ def test_two_solids_render_as_the_union_of_each_alone_where_they_do_not_overlap(
     only = [(a.owner == 0) & (b.owner < 0) for a, b in (alone, alone[::-1])]
     assert all(mask.sum() > 100 for mask in only)
     for index, (mask, single) in enumerate(zip(only, alone, strict=True)):
-        np.testing.assert_array_equal(both.true_depth[mask], single.true_depth[mask])
+        # To a micrometre: BLAS may round a ray's last bit differently in a larger batch.
+        np.testing.assert_allclose(
+            both.true_depth[mask], single.true_depth[mask], rtol=0, atol=1e-6
+        )
         np.testing.assert_array_equal(both.surface[mask], single.surface[mask])
         assert np.all(both.owner[mask] == index)
     neither = (alone[0].owner < 0) & (alone[1].owner < 0)
@@ -558,6 +587,7 @@ def test_targets_hidden_outside_behind_or_in_shadow_say_why():
         ({"targets": [[0, 0]]}, "targets have shape"),
         ({"targets": [[0, 0, np.nan]]}, "targets have shape"),
         ({"target_radius": 0.0}, "target_radius is 0.0"),
+        ({"frames": 301}, r"^frames is 301; expected at most 300\.$"),
         ({"solids": [(sim.paper_frame("square"),)]}, r"solids\[0\] has 1 items"),
         (
             {"solids": [(sim.paper_frame("square"), np.eye(4))] * 2 + [(board(1, 1), np.eye(3))]},

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import shutil
 
 import numpy as np
 import pytest
@@ -21,6 +23,8 @@ import fv_bim.cli as cli
 from fv_bim import simulate as fs
 from fv_bim.model import open_model
 from fv_bim.register import register
+from fv_bim.simulate import result as simulate_result
+from fv_bim.simulate.pose import rotation
 from fv_bim.stakes import Observations, observe
 from fv_vision.capture import load_capture
 from fv_vision.errors import ElementError, FvError, FvWarning
@@ -220,7 +224,7 @@ def test_camera_facing_looks_at_the_face_centroid_from_the_distance(square):
 def test_an_element_out_of_view_says_where_it_projects(square):
     matrix = fs.camera_facing(square, SQUARE, distance=1.5)
     turned = matrix.copy()
-    turned[:3, :3] = matrix[:3, :3] @ fs._rotation(np.array([0.0, 1.0, 0.0]), math.radians(80))
+    turned[:3, :3] = matrix[:3, :3] @ rotation(np.array([0.0, 1.0, 0.0]), math.radians(80))
     camera = fs.CameraPose(turned, width=212, height=120, frames=1, noise=False)
     with pytest.raises(
         ElementError, match=r"is not in view of the camera: its face projects to u "
@@ -268,6 +272,35 @@ def test_a_malformed_camera_pose_names_the_field(tmp_path, text, message):
 
 
 @pytest.mark.parametrize(
+    "field, value, limit",
+    [
+        ("frames", 1_000_000_000, "300 frames"),
+        ("width", 100_000, "1280"),
+        ("height", 100_000, "800"),
+    ],
+)
+def test_a_camera_pose_asking_for_more_than_a_capture_holds_is_refused(
+    tmp_path, field, value, limit
+):
+    # A billion frames or 100000 x 100000 pixels once ended in a MemoryError.
+    path = tmp_path / "pose.json"
+    path.write_text(json.dumps({"eye": [0, 0, 0], "target": [0, 1, 0], field: value}))
+    with pytest.raises(FvError) as caught:
+        fs.read_camera(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path}: field {field!r} is {value}; expected at most {limit}")
+    assert "\n" not in message
+
+
+def test_a_camera_pose_at_the_size_limits_is_read(tmp_path):
+    path = tmp_path / "pose.json"
+    limits = {"width": 1280, "height": 800, "frames": 300}
+    path.write_text(json.dumps({"eye": [0, 0, 0], "target": [0, 1, 0]} | limits))
+    pose = fs.read_camera(path)
+    assert (pose.width, pose.height, pose.frames) == (1280, 800, 300)
+
+
+@pytest.mark.parametrize(
     "text, message",
     [
         ('{"move": []}', "field 'move' is unknown"),
@@ -283,7 +316,7 @@ def test_a_malformed_deviation_names_the_field(tmp_path, text, message):
     path = tmp_path / "dev.json"
     path.write_text(text)
     with pytest.raises(FvError, match=message):
-        fs.read_deviation(path)
+        fs.read_moves(path)
 
 
 # --- the command line ------------------------------------------------------------------------
@@ -408,3 +441,42 @@ def test_cli_bad_input_is_one_sentence_exit_2_and_writes_nothing(
     assert len(err) == 1 and err[0].startswith("error: ")
     assert re.search(message, err[0])
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_cli_writes_all_three_files_or_none_when_a_folder_cannot_be_written(
+    tmp_path, pose, monkeypatch
+):
+    # The observations go to a folder that cannot be written. Where the tests run as root,
+    # which writes anyway, the folder disappears right after the capture is written instead.
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o500)
+    if os.access(folder, os.W_OK):
+        save = simulate_result.save_capture
+
+        def save_then_lose_the_folder(capture, path):
+            written = save(capture, path)
+            shutil.rmtree(folder)
+            return written
+
+        monkeypatch.setattr(simulate_result, "save_capture", save_then_lose_the_folder)
+    out = tmp_path / "s.npz"
+    try:
+        status = fv(
+            "simulate",
+            str(SAMPLE_MODELS / "square_extrusion.ifc"),
+            "--element",
+            SQUARE,
+            "--camera",
+            str(pose),
+            "-o",
+            str(out),
+            "--obs",
+            str(folder / "s.csv"),
+        )
+    finally:
+        if folder.exists():
+            folder.chmod(0o700)
+    assert status == 2
+    left = sorted(p.name for p in tmp_path.rglob("*") if p.name not in {"pose.json", "ro"})
+    assert left == []  # no capture, no truth, no temporary file

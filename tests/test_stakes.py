@@ -11,16 +11,15 @@ import numpy as np
 import pytest
 from conftest import SAMPLE_MODELS, shared_data
 
+from fv_bim.georef import MapConversion, map_conversion, stakes_from_model
 from fv_bim.model import open_model
 from fv_bim.stakes import (
-    MapConversion,
+    MAX_COORDINATE,
     Observations,
     StakeError,
-    map_conversion,
     observe,
     read_observations,
     read_stakes,
-    stakes_from_model,
 )
 from fv_vision.capture import Capture
 from fv_vision.errors import FvWarning, ModelError
@@ -65,6 +64,24 @@ def test_a_bad_stakes_file_is_refused_naming_the_line_and_field(tmp_path, text, 
     with pytest.raises(StakeError, match=expected) as caught:
         read_stakes(path)
     assert str(caught.value).startswith(str(path)) and "\n" not in str(caught.value)
+
+
+@pytest.mark.parametrize("value", ["1e308", "-2e10", "1e11"])
+def test_a_coordinate_no_survey_can_have_is_refused_naming_the_line_and_field(tmp_path, value):
+    # 1e308 once reached the registration, which called the stakes "on one line".
+    path = write(tmp_path / "s.csv", f"name,x,y,z\nS1,1,2,3\nS2,4,{value},6\nS3,0,1,2\n")
+    with pytest.raises(StakeError) as caught:
+        read_stakes(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path} line 3: field y of stake 'S2' is {value},")
+    assert "no plausible coordinate" in message and "\n" not in message
+
+
+def test_the_largest_plausible_coordinate_is_kept(tmp_path):
+    # A UTM northing in a millimetre map unit is near the limit and still a coordinate.
+    northing = f"{MAX_COORDINATE:.1f}"
+    path = write(tmp_path / "s.csv", f"name,x,y,z\nS1,500000000.0,{northing},3\n")
+    assert read_stakes(path)["S1"][1] == MAX_COORDINATE
 
 
 def test_a_missing_stakes_file_and_an_unknown_crs_are_refused(tmp_path):

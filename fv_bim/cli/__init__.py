@@ -1,9 +1,16 @@
 """The ``fv`` command line: one entry point, one module per subcommand.
 
-Each subcommand module in this package has ``add_parser(subparsers)``, which registers its
-arguments and sets ``func`` to the function that runs it and returns the exit status. Domain
-errors (:class:`fv_vision.errors.FvError`) become one sentence on stderr and exit status 2;
-``--verbose`` shows the traceback instead. Warnings are printed as ``warning: ...`` lines.
+Each subcommand module in this package has ``HELP`` (its line in ``fv --help``) and
+``add_parser(subparsers)``, which registers its arguments and sets ``func`` to the function
+that runs it and returns the exit status. Only the subcommand being run gets its full parser;
+the others are listed with their ``HELP`` alone. The modules import the libraries (numpy,
+scipy, IfcOpenShell, OpenCV) inside ``run()``, and a subcommand's ``add_parser`` may import
+the library constants its options show, so ``fv --help`` and ``fv extract --help`` start
+in about the time of a bare interpreter (``tests/benchmarks/bench_cli.py``).
+
+Domain errors (:class:`fv_vision.errors.FvError`) become one sentence on stderr and exit
+status 2; ``--verbose`` shows the traceback instead. Warnings are printed as
+``warning: ...`` lines.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ import warnings
 
 from fv_vision.errors import FvError
 
-__all__ = ["main", "SUBCOMMANDS"]
+__all__ = ["main", "build_parser", "SUBCOMMANDS"]
 
 #: Subcommand modules, in the order ``fv --help`` lists them.
 SUBCOMMANDS = ("demo", "check", "simulate", "capture", "extract", "register", "points", "targets")
@@ -25,7 +32,9 @@ SUBCOMMANDS = ("demo", "check", "simulate", "capture", "extract", "register", "p
 EXIT_BAD_INPUT = 2
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The ``fv`` parser, complete for the subcommand ``argv`` runs (all when ``argv`` is None)."""
+    chosen = _command_in(argv) if argv is not None else None
     parser = argparse.ArgumentParser(
         prog="fv",
         description="FrameVision: measure timber framing with a depth camera and check it "
@@ -35,7 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMANDS:
         module = importlib.import_module(f"{__name__}.{name}")
-        module.add_parser(subparsers)
+        if argv is None or name == chosen:
+            module.add_parser(subparsers)
+        else:
+            subparsers.add_parser(name, help=module.HELP)
     for command in subparsers.choices.values():
         # Also after the subcommand (``fv check ... --verbose``), without undoing it before.
         command.add_argument(
@@ -47,14 +59,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command_in(argv: list[str]) -> str | None:
+    """The subcommand ``argv`` names: its first word that is no option (``fv`` takes only
+    ``--verbose`` and ``--help`` before the subcommand, neither with a value)."""
+    return next((arg for arg in argv if not arg.startswith("-")), None)
+
+
 def _print_warning(message, category, filename, lineno, file=None, line=None) -> None:
     print(f"warning: {message}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``fv`` with ``argv`` (default: the process arguments); return the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv).parse_args(argv)
     previous = warnings.showwarning
     warnings.showwarning = _print_warning
     try:

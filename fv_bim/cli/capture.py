@@ -4,46 +4,40 @@ from __future__ import annotations
 
 import argparse
 
-from fv_vision.capture import record_capture
+from ._args import add_out_option, positive_int
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
-    return value
+HELP = "record depth frames from a connected RealSense"
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "capture",
-        help="record depth frames from a connected RealSense",
+        help=HELP,
         description="Record depth frames (and colour aligned to depth, when the camera has it) "
         "from a connected Intel RealSense and save them as .npz or .db3.",
     )
     parser.add_argument(
-        "--frames", type=_positive_int, default=30, help="depth frames to keep (default 30)"
+        "--frames", type=positive_int, default=30, help="depth frames to keep (default 30)"
     )
     parser.add_argument(
-        "--width", type=_positive_int, default=848, help="depth image width, pixels (default 848)"
+        "--width", type=positive_int, default=848, help="depth image width, pixels (default 848)"
     )
     parser.add_argument(
-        "--height", type=_positive_int, default=480, help="depth image height, pixels (default 480)"
+        "--height", type=positive_int, default=480, help="depth image height, pixels (default 480)"
     )
-    parser.add_argument("--fps", type=_positive_int, default=30, help="frame rate (default 30)")
-    parser.add_argument(
-        "-o", "--output", required=True, metavar="OUT.npz|OUT.db3", help="where to save the capture"
+    parser.add_argument("--fps", type=positive_int, default=30, help="frame rate (default 30)")
+    add_out_option(
+        parser, metavar="OUT.npz|OUT.db3", help="where to save the capture", aliases=("--output",)
     )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from fv_vision.capture import record_capture
+
     capture = record_capture(
-        args.output, frames=args.frames, width=args.width, height=args.height, fps=args.fps
+        args.out, frames=args.frames, width=args.width, height=args.height, fps=args.fps
     )
     height, width = capture.shape
-    print(f"recorded {capture.frames} frames of {width}x{height} depth to {args.output}")
+    print(f"recorded {capture.frames} frames of {width}x{height} depth to {args.out}")
     return 0

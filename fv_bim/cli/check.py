@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-from fv_vision.output import check_output_paths
+from ._args import add_out_option, parse_seed
 
-from .extract import parse_seed
+HELP = "check frames in a capture against the plan and write the deviation into a new IFC"
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "check",
-        help="check frames in a capture against the plan and write the deviation into a new IFC",
+        help=HELP,
         description="Register the camera with staked reference points, measure each element's "
         "face in the capture, compare it with the plan and write FV_AsBuiltDeviation into a new "
         "IFC. Exit status: 0 all within tolerance, 1 some not, 2 bad input.",
@@ -50,15 +50,15 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--similarity", action="store_true", help="fit a scale in the registration too"
     )
-    parser.add_argument(
-        "--out", required=True, metavar="OUT.ifc", help="the new IFC with the deviations"
-    )
+    add_out_option(parser, metavar="OUT.ifc", help="the new IFC with the deviations")
     parser.add_argument("--report", metavar="R.json", help="write the JSON report")
     parser.add_argument("--html", metavar="R.html", help="write the HTML report")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from fv_vision.output import check_output_paths
+
     from ..check import (
         EXIT_FAILED,
         EXIT_PASSED,

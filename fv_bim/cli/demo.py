@@ -11,37 +11,38 @@ measured corners are from where the frame really was built.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-import numpy as np
-
-from fv_samples import sample_path
 from fv_vision.errors import FvError
 
-SAMPLE_CAPTURES = Path(str(sample_path("captures")))
+from ._args import add_out_option
+
+HELP = "run the whole check on the bundled sample captures and print the table"
 
 
 def add_parser(subparsers) -> None:
+    from fv_samples import sample_path
+
     parser = subparsers.add_parser(
         "demo",
-        help="run the whole check on the bundled sample captures and print the table",
+        help=HELP,
         description="Check each bundled sample capture against its plan, as fv check does, and "
         "print the results beside the truth; the IFCs and reports go to the output folder.",
     )
-    parser.add_argument(
-        "--out",
+    add_out_option(
+        parser,
         default="fv-demo",
         metavar="DIR",
         help="folder for the annotated IFCs and the reports (default: ./fv-demo)",
     )
-    parser.add_argument("--samples", default=str(SAMPLE_CAPTURES), help=argparse.SUPPRESS)
+    parser.add_argument("--samples", default=str(sample_path("captures")), help=argparse.SUPPRESS)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from fv_bim.check import check_files, write_outputs
+    import json
 
+    from ..check import check_files, write_outputs
     from ..report import format_run
 
     samples = Path(args.samples)
@@ -93,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _error_against_truth(check, truth: dict) -> float:
     """Hausdorff distance, metres, between the measured corners and the true as-built ones."""
+    import numpy as np
+
     from fv_vision.metrics import hausdorff
 
     element = next(e for e in truth["elements"] if e["global_id"] == check.global_id)

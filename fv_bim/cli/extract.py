@@ -4,30 +4,22 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from fv_vision.capture import load_capture
-from fv_vision.errors import FvError, OutputError
-from fv_vision.extract import Extraction, extract_frame
-from fv_vision.output import all_or_nothing, check_output_paths, write_json
-from fv_vision.overlay import render_overlay, write_png
+from fv_vision.errors import OutputError
 
+from ._args import parse_seed
 
-def parse_seed(text: str) -> tuple[int, int]:
-    """``"U,V"`` → (u, v) integer pixels (column, row)."""
-    parts = text.replace(" ", "").split(",")
-    try:
-        u, v = (int(p) for p in parts)
-    except ValueError:
-        raise FvError(
-            f"--seed {text!r}: expected two pixel coordinates U,V such as 424,120."
-        ) from None
-    return u, v
+if TYPE_CHECKING:
+    from fv_vision.extract import Extraction
+
+HELP = "outline the frame face under a seed pixel"
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "extract",
-        help="outline the frame face under a seed pixel",
+        help=HELP,
         description="Filter the capture, grow a plane from the seed pixel and print its outline "
         "(corners in mm, camera frame).",
     )
@@ -47,6 +39,11 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from fv_vision.capture import load_capture
+    from fv_vision.extract import extract_frame
+    from fv_vision.output import all_or_nothing, check_output_paths, write_json
+    from fv_vision.overlay import render_overlay, write_png
+
     seed = parse_seed(args.seed)
     if args.overlay and Path(args.overlay).suffix.lower() != ".png":
         raise OutputError(f"--overlay {args.overlay}: expected a .png file name.")

@@ -5,18 +5,20 @@ from __future__ import annotations
 import argparse
 import time
 from collections import Counter
+from typing import TYPE_CHECKING
 
 from fv_vision.errors import ElementError, FvError
-from fv_vision.output import check_output_path, write_json, write_text
 
-from ..dread import SOURCES, points_csv, points_json, trace_model
-from ..model import Model, open_model, placement_chain
+if TYPE_CHECKING:
+    from ..model import Model
+
+HELP = "planned cartesian points of IFC elements (the D-READ traces)"
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "points",
-        help="planned cartesian points of IFC elements (the D-READ traces)",
+        help=HELP,
         description="Trace each element's body through the IFC entities to its cartesian points "
         "(metres, project frame). Elements the traces do not cover (booleans, openings, curved "
         "or advanced geometry) get IfcOpenShell's geometry, marked 'geom'. Without --element, "
@@ -55,6 +57,11 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from fv_vision.output import check_output_path, write_json, write_text
+
+    from ..dread import points_csv, points_json, trace_model
+    from ..model import open_model
+
     out = args.json or args.csv
     if out:
         if len(args.models) > 1:
@@ -81,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
 
 def summary_line(model: Model, traced, skipped, seconds: float) -> str:
     """``file.ifc: 425 elements (brep 0, ..., geom 56), 46 skipped, 0.84 s``."""
+    from ..dread import SOURCES
+
     counts = Counter(e.source for e in traced)
     by_source = ", ".join(f"{source} {counts.get(source, 0)}" for source in SOURCES)
     return (
@@ -91,6 +100,8 @@ def summary_line(model: Model, traced, skipped, seconds: float) -> str:
 
 def format_listing(model: Model, traced, skipped, *, trace: bool) -> str:
     """One line per element (and with ``trace``, one per point with its entity chain)."""
+    from ..model import placement_chain
+
     lines = []
     for e in traced:
         lines.append(

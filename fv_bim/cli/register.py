@@ -4,23 +4,25 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from fv_vision.capture import load_capture
 from fv_vision.errors import FvError
-from fv_vision.output import check_output_path, write_json
 
-from ..model import open_model
-from ..register import DEFAULT_MAX_RMS, register
-from ..results import Registration
-from ..stakes import CRS, observe, read_observations, read_stakes, stakes_from_model
+from ._args import length
+
+if TYPE_CHECKING:
+    from ..results import Registration
+
+HELP = "camera→project transform from surveyed stakes seen in the capture"
 
 
 def add_parser(subparsers) -> None:
+    from ..register import DEFAULT_MAX_RMS
+    from ..stakes import CRS
+
     parser = subparsers.add_parser(
         "register",
-        help="camera→project transform from surveyed stakes seen in the capture",
+        help=HELP,
         description="Fit the transform that carries the observed stakes (camera frame) onto "
         "their surveyed positions (project frame) by least squares; print the matrix, the RMS "
         "and each stake's residual in mm. With four or more stakes one wrong stake is found, "
@@ -57,7 +59,7 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument(
         "--max-rms",
-        type=float,
+        type=length("--max-rms"),
         default=DEFAULT_MAX_RMS,
         metavar="M",
         help=f"refuse a fit with a larger RMS, metres (default {DEFAULT_MAX_RMS})",
@@ -66,6 +68,12 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from fv_vision.capture import load_capture
+    from fv_vision.output import check_output_path, write_json
+
+    from ..model import open_model
+    from ..register import register_capture
+
     if args.stakes is None and args.model is None:
         raise FvError("no stakes: give --stakes S.csv, or --model M.ifc with stake annotations.")
     if args.stakes_crs == "map" and args.model is None:
@@ -78,14 +86,15 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         check_output_path(args.json, inputs=inputs)
     model = open_model(args.model) if args.model else None
-    if args.stakes:
-        stakes = read_stakes(args.stakes, crs=args.stakes_crs, model=model)
-    else:
-        stakes = stakes_from_model(model)
-    observations = read_observations(args.obs)
-    capture = load_capture(args.capture)
-    camera_points = observe(observations, capture if observations.kind == "pixel" else None)
-    registration = register(camera_points, stakes, similarity=args.similarity, max_rms=args.max_rms)
+    registration = register_capture(
+        model,
+        load_capture(args.capture),
+        obs_path=args.obs,
+        stakes_path=args.stakes,
+        stakes_crs=args.stakes_crs,
+        similarity=args.similarity,
+        max_rms=args.max_rms,
+    )
     print(format_registration(args.capture, registration))
     if args.json:
         write_json(args.json, registration.to_json(), inputs=inputs)
@@ -94,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
 
 def format_registration(source: str, registration: Registration) -> str:
     """The human-readable report of a registration (matrix in metres, residuals in mm)."""
+    import numpy as np
+
     kind = f"similarity, scale {registration.scale:.6f}" if registration.scale != 1.0 else "rigid"
     used = len(registration.residuals) - len(registration.rejected)
     lines = [

@@ -4,25 +4,24 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fv_vision.errors import FvError
-from fv_vision.output import check_output_path
 
-from ..model import open_model
-from ..simulate import (
-    Simulation,
-    read_camera,
-    read_deviation,
-    simulate,
-    write_simulation,
-)
-from ..stakes import CRS, read_stakes
+from ._args import add_out_option
+
+if TYPE_CHECKING:
+    from ..simulate import Simulation
+
+HELP = "render what a D455 would see of planned elements, with an injected deviation"
 
 
 def add_parser(subparsers) -> None:
+    from ..stakes import CRS
+
     parser = subparsers.add_parser(
         "simulate",
-        help="render what a D455 would see of planned elements, with an injected deviation",
+        help=HELP,
         description="Render the seen faces of the given elements (assemblies, elemented walls or "
         "members) as a simulated D455 capture from the camera pose, moved by the deviation, with "
         "the stakes as round targets; write the capture, the stakes' observations (name,u,v) and "
@@ -64,9 +63,7 @@ def add_parser(subparsers) -> None:
         help="the stakes CSV's coordinates: project frame (default) or map, converted through "
         "the model's IfcMapConversion",
     )
-    parser.add_argument(
-        "-o", "--out", required=True, metavar="CAPTURE.npz", help="the capture to write"
-    )
+    add_out_option(parser, metavar="CAPTURE.npz", help="the capture to write")
     parser.add_argument(
         "--obs",
         metavar="OBS.csv",
@@ -77,16 +74,22 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from fv_vision.output import check_output_path
+
+    from ..model import open_model
+    from ..simulate import read_camera, read_moves, simulate, write_simulation
+    from ..stakes import read_stakes
+
     inputs = (args.model, args.camera, args.deviation, args.stakes)
     out = Path(args.out)
     if out.suffix.lower() != ".npz":
-        raise FvError(f"-o {out}: expected a capture path ending in .npz.")
+        raise FvError(f"--out {out}: expected a capture path ending in .npz.")
     obs = Path(args.obs) if args.obs else out.with_suffix(".obs.csv")
     truth = out.with_suffix(".truth.json")
     for path in (out, obs, truth):
         check_output_path(path, inputs=inputs)
     camera = read_camera(args.camera)
-    moves = read_deviation(args.deviation) if args.deviation else ()
+    moves = read_moves(args.deviation) if args.deviation else ()
     model = open_model(args.model)
     stakes = read_stakes(args.stakes, crs=args.stakes_crs, model=model) if args.stakes else None
     result = simulate(model, args.element, camera, moves=moves, stakes=stakes)

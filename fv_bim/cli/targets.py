@@ -3,40 +3,30 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from fv_vision.errors import FvError
-from fv_vision.output import check_output_path, write_json
 
-from ..model import open_model
-from ..register import read_transform
-from ..targets import Targets, target_points, targets_json
+from ._args import length, plain_float
+
+if TYPE_CHECKING:
+    from ..targets import Targets
+
+HELP = "robot target points along the members of a frame's face"
 
 
 def parse_vector(text: str, option: str) -> tuple[float, float, float]:
     """``"X,Y,Z"`` -> three floats; :class:`FvError` naming ``option`` otherwise."""
-    try:
-        values = tuple(float(part) for part in text.replace(" ", "").split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3:
+    values = tuple(plain_float(part) for part in text.replace(" ", "").split(","))
+    if len(values) != 3 or None in values:
         raise FvError(f"{option} {text!r}: expected three numbers X,Y,Z such as 0.5,-0.87,0.")
     return values
-
-
-def _length(option: str):
-    def parse(text: str) -> float:
-        try:
-            return float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{option} expects a length in metres") from None
-
-    return parse
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "targets",
-        help="robot target points along the members of a frame's face",
+        help=HELP,
         description="Points along each member's centre line on the side of a frame a camera "
         "sees, spaced at most SPACING apart and EDGE in from the member's ends; printed in "
         "metres (project frame, or the frame a --transform maps to the project).",
@@ -50,14 +40,14 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument(
         "--spacing",
-        type=_length("--spacing"),
+        type=length("--spacing"),
         default=0.15,
         metavar="M",
         help="largest distance between targets, metres (default 0.15)",
     )
     parser.add_argument(
         "--edge",
-        type=_length("--edge"),
+        type=length("--edge"),
         default=0.02,
         metavar="M",
         help="distance of the end targets from a member's ends, metres (default 0.02)",
@@ -74,18 +64,32 @@ def add_parser(subparsers) -> None:
         help="direction from the frame to the camera, project frame (default: the "
         "side facing the transform's origin, else the largest side)",
     )
-    parser.add_argument("--json", metavar="OUT", help="write the targets JSON here")
+    output = parser.add_mutually_exclusive_group()
+    output.add_argument("--json", metavar="OUT", help="write the targets JSON here")
+    output.add_argument(
+        "--csv",
+        metavar="OUT",
+        help="write one row per target: element,member,name,face,index,x,y,z",
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from fv_vision.output import check_output_path, write_json, write_text
+
+    from ..model import open_model
+    from ..register import read_transform
+    from ..targets import target_points, targets_csv, targets_json
+
     if not args.spacing > 0:
         raise FvError(f"--spacing {args.spacing:g}: expected a positive length in metres.")
     if not args.edge >= 0:
         raise FvError(f"--edge {args.edge:g}: expected a length of 0 or more metres.")
     toward = parse_vector(args.toward, "--toward") if args.toward else None
-    if args.json:
-        check_output_path(args.json, inputs=(args.model, args.transform))
+    inputs = tuple(p for p in (args.model, args.transform) if p)
+    out = args.json or args.csv
+    if out:
+        check_output_path(out, inputs=inputs)
     transform = read_transform(args.transform).matrix if args.transform else None
     model = open_model(args.model)
     targets = target_points(
@@ -98,11 +102,9 @@ def run(args: argparse.Namespace) -> int:
     )
     print(format_targets(model.path.name, targets))
     if args.json:
-        write_json(
-            args.json,
-            targets_json(targets, file=str(args.model)),
-            inputs=(args.model, args.transform),
-        )
+        write_json(args.json, targets_json(targets, file=str(args.model)), inputs=inputs)
+    elif args.csv:
+        write_text(args.csv, targets_csv([targets]), inputs=inputs)
     return 0
 
 

@@ -106,7 +106,7 @@ def batch(repeats: int) -> dict:
 
         def run_fv():
             subprocess.run(
-                ["fv", "check", *inputs, "--out", f"{tmp}/f.ifc"],
+                [sys.executable, "-m", "fv_bim.cli", "check", *inputs, "--out", f"{tmp}/f.ifc"],
                 env=env,
                 check=True,
                 capture_output=True,

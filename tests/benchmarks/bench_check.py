@@ -30,10 +30,11 @@ import numpy as np
 
 from fv_bim.check import check_capture
 from fv_bim.faces import frame_face
+from fv_bim.georef import stakes_from_model
 from fv_bim.model import open_model
 from fv_bim.register import register
 from fv_bim.simulate import CameraPose, Move, camera_facing, simulate, write_simulation
-from fv_bim.stakes import Observations, observe, stakes_from_model
+from fv_bim.stakes import Observations, observe
 from fv_vision.filters import filter_capture
 from fv_vision.metrics import hausdorff
 
