@@ -87,14 +87,16 @@ def check(args: argparse.Namespace) -> int:
         EXIT_PASSED,
         check_files,
         check_tolerance,
-        parse_length,
         write_outputs,
     )
     from fv_bim.report import format_run
+    from fv_bim.writeback import check_ifc_path
     from fv_vision.errors import FvError
     from fv_vision.output import check_output_paths
 
     addon = _addon()
+    from fv_vision.units import parse_length
+
     tolerance = check_tolerance(parse_length(args.tolerance), name="--tolerance")
     inputs = tuple(p for p in (args.model, args.capture, args.stakes, args.obs) if p)
     outputs = [
@@ -108,6 +110,7 @@ def check(args: argparse.Namespace) -> int:
         if path and Path(path).suffix.lower() != suffix:
             raise FvError(f"{option} {path}: expected a {suffix} file.")
     check_output_paths(outputs, inputs=inputs)
+    check_ifc_path(args.out, inputs=inputs)
 
     model, run = check_files(
         args.model,

@@ -77,7 +77,6 @@ __all__ = [
     "camera_pose",
     "camera_lens",
     "plane_points",
-    "model_from_file",
 ]
 
 #: RGBA, linear, for each of the library's states (``fv_bim.results.STATES``): within
@@ -304,24 +303,14 @@ def chosen_elements(plan: Plan, typed: str, selected: Sequence, active) -> list[
 
 
 def with_parts(model, global_ids: Sequence[str]) -> list[str]:
-    """Each element, or for one without a body (an assembly) its parts with a body, at any
-    depth: an assembly's geometry is in its parts."""
-    from fv_bim.dread import body_representation
-    from fv_bim.model import parts_of
-
-    def bodies(element) -> list:
-        parts = parts_of(element)
-        return [
-            found
-            for part in parts
-            for found in ([part] if body_representation(part) else bodies(part))
-        ]
+    """Each element's parts whose bodies make it (``fv_bim.faces.frame_members``: an
+    assembly's members, a member itself), in order, each once."""
+    from fv_bim.faces import frame_members
 
     chosen = []
     for global_id in global_ids:
-        element = model.by_guid(global_id)
-        parts = [] if body_representation(element) else bodies(element)
-        chosen += [p.GlobalId for p in parts] or [global_id]
+        parts = frame_members(model, model.by_guid(global_id))
+        chosen += [part.GlobalId for part in parts] or [global_id]
     return list(dict.fromkeys(chosen))
 
 
@@ -332,16 +321,13 @@ def element_states(model, run) -> dict[str, str]:
     a checked assembly that was not measured on its own takes the assembly's; the rest is
     "unchecked".
     """
-    from fv_bim.model import whole_of
+    from fv_bim.model import wholes_of
 
     own = {c.global_id: c.deviation.state for c in run.all_checks}
     states = {}
     for product in model.file.by_type("IfcProduct"):
-        state, element = own.get(product.GlobalId), product
-        while state is None and element is not None:
-            element = whole_of(element)
-            state = own.get(element.GlobalId) if element is not None else None
-        states[product.GlobalId] = state or "unchecked"
+        inherited = (own.get(w.GlobalId) for w in (product, *wholes_of(product)))
+        states[product.GlobalId] = next((s for s in inherited if s is not None), "unchecked")
     return states
 
 
@@ -384,8 +370,9 @@ def origin_transform(origin: np.ndarray) -> np.ndarray:
 
 def to_scene(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(..., 3) project-frame points (metres) → scene frame through ``transform`` (4, 4)."""
-    p = np.asarray(points, np.float64)
-    return p @ transform[:3, :3].T + transform[:3, 3]
+    from fv_vision.transforms import apply
+
+    return apply(transform, points)
 
 
 def camera_pose(registration) -> np.ndarray:
@@ -442,24 +429,6 @@ def plane_points(capture, depth, registration, region, *, max_points: int = 5000
     u, v = u[::step], v[::step]
     camera = capture.intrinsics.deproject(u, v, depth[v, u])
     return registration.to_project(camera)
-
-
-def model_from_file(ifc_file, path: str | os.PathLike):
-    """A :class:`fv_bim.model.Model` around an already opened file (Bonsai's), not a copy.
-
-    ``fv_bim.model`` opens models only from a path (``open_model``); Bonsai's project is
-    already open, so this reads its length unit the same way and wraps the file itself.
-    """
-    import ifcopenshell.util.unit
-
-    from fv_bim.model import Model
-
-    unit = ifcopenshell.util.unit.get_project_unit(ifc_file, "LENGTHUNIT")
-    name = ifcopenshell.util.unit.get_full_unit_name(unit) if unit is not None else "METRE"
-    scale = ifcopenshell.util.unit.calculate_unit_scale(ifc_file)
-    return Model(
-        file=ifc_file, path=Path(path), schema=ifc_file.schema, unit_scale=scale, unit_name=name
-    )
 
 
 def _stack(arrays) -> np.ndarray:
@@ -552,15 +521,12 @@ class Session:
         return psets
 
     def save_ifc(self, path: str | os.PathLike, *, inputs: tuple = ()) -> Path:
-        """Write the model's file to a new ``path`` atomically (never the model's own file)."""
-        from fv_vision.output import atomic_path, check_output_path
+        """Write the model's file to a new ``path`` atomically (never the model's own file),
+        as ``fv check`` writes its IFC (:func:`fv_bim.writeback.write_ifc`)."""
+        from fv_bim.writeback import write_ifc
 
         self.need("model")
-        guarded = (self.model.path, *inputs)
-        out = check_output_path(path, inputs=guarded)
-        with atomic_path(out, inputs=guarded) as tmp:
-            self.model.file.write(str(tmp))
-        return out
+        return write_ifc(self.model, path, inputs=inputs)
 
     def trace(self, elements: Sequence[str]) -> list:
         """D-READ points of ``elements`` (GlobalIds), as ``fv points`` traces them."""

@@ -143,7 +143,9 @@ class BonsaiPlan:
         return "Bonsai project"
 
     def get_model(self):
-        return core.model_from_file(self.bonsai.Ifc.get(), self.path)
+        from fv_bim.model import model_of_file
+
+        return model_of_file(self.bonsai.Ifc.get(), self.path)
 
     def get_transform(self, model) -> np.ndarray:
         return bonsai_transform(self.bonsai, model)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from fv_bim.results import STATE_LABELS, STATES
+from fv_bim.results import NEAR_FACTOR, STATE_LABELS, STATES
 
 _ICONS = bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys()
 
@@ -124,8 +124,8 @@ def _check(layout, props):
     tolerance_mm = 1000 * (props.checked_tolerance or props.tolerance)
     limits = {
         "within": f"≤ {tolerance_mm:g} mm",
-        "near": f"≤ {2 * tolerance_mm:g} mm",
-        "beyond": f"> {2 * tolerance_mm:g} mm",
+        "near": f"≤ {NEAR_FACTOR * tolerance_mm:g} mm",
+        "beyond": f"> {NEAR_FACTOR * tolerance_mm:g} mm",
         "unchecked": "",
     }
     for state in STATES:

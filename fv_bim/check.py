@@ -50,7 +50,6 @@ __all__ = [
     "check_files",
     "write_outputs",
     "check_tolerance",
-    "parse_length",
     "DEFAULT_TOLERANCE",
     "EXIT_PASSED",
     "EXIT_FAILED",
@@ -66,39 +65,6 @@ EXIT_PASSED, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 MIN_MEMBER_OVERLAP = 0.5
 #: The element classes a seed's outline is matched against when no element is named.
 FRAME_CLASSES = ("IfcElementAssembly", "IfcWallElementedCase")
-
-
-#: A bare tolerance above this (metres) is taken for millimetres written without the unit.
-MAX_BARE_TOLERANCE = 0.5
-
-
-def parse_length(text: str, *, name: str = "--tolerance") -> float:
-    """A length in metres from ``"0.02"``, ``"20mm"``, ``"2 cm"`` or ``"0.02m"``.
-
-    A bare number above :data:`MAX_BARE_TOLERANCE` is refused as millimetres written without
-    the unit. ``name`` is the option or field the text came from, for the message.
-
-    >>> parse_length("20mm"), parse_length("0.02")
-    (0.02, 0.02)
-    """
-    value = text.strip().lower().replace(" ", "")
-    factor, unit = 1.0, ""
-    for suffix, scale in (("mm", 0.001), ("cm", 0.01), ("m", 1.0)):
-        if value.endswith(suffix):
-            value, factor, unit = value[: -len(suffix)], scale, suffix
-            break
-    try:
-        length = float(value) * factor
-    except ValueError:
-        raise FvError(
-            f"{name} {text!r}: expected a positive length such as 0.02 or 20mm."
-        ) from None
-    if not unit and length > MAX_BARE_TOLERANCE:
-        raise FvError(
-            f"{name} {text}: a bare number is metres, so this is {length:g} m; "
-            f"did you mean {value}mm?"
-        )
-    return length
 
 
 def check_tolerance(value: float, *, name: str = "tolerance") -> float:
@@ -206,8 +172,9 @@ def write_outputs(
     from fv_vision.output import all_or_nothing
 
     from .report import write_report_html, write_report_json
-    from .writeback import write_deviations
+    from .writeback import check_ifc_path, write_deviations
 
+    check_ifc_path(out, inputs=(model.path, *inputs))
     paths = [p for p in (out, report, html) if p]
     with all_or_nothing(paths, inputs=inputs) as temps:
         written = iter(temps)

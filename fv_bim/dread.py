@@ -69,6 +69,7 @@ import numpy as np
 
 from fv_vision.errors import ElementError, ModelError
 from fv_vision.geometry import signed_area
+from fv_vision.transforms import apply
 
 from .model import MAX_COORDINATE, Model, axis_placement_matrix, parts_of, placement_matrix
 
@@ -305,7 +306,7 @@ class _Mesh:
     layout: tuple | None = None  # _layout(faces), when it is shared (prisms)
 
     def moved(self, matrix: np.ndarray) -> _Mesh:
-        points = self.points @ matrix[:3, :3].T + matrix[:3, 3]
+        points = apply(matrix, self.points)
         return _Mesh(self.kind, points, self.faces, self.traces, self.layout)
 
 
@@ -633,7 +634,7 @@ def _extrusion(solid, scale: float) -> _Mesh:
     local[:count, :2] = flat
     local[count:, :2] = flat
     local[count:] += (dx * length, dy * length, dz * length)
-    points = local if position is None else local @ position[:3, :3].T + position[:3, 3]
+    points = local if position is None else apply(position, local)
     head = (_step(solid),)
     traces = [head + chain for loop_chains in chains for chain in loop_chains]
     faces, layout = _prism_faces(tuple(len(loop) for loop in loops))

@@ -27,6 +27,7 @@ import ifcopenshell.util.unit
 import numpy as np
 
 from fv_vision.errors import FvWarning, ModelError, StakeError
+from fv_vision.transforms import apply, invert
 
 from .model import Model, axis_placement_matrix, placement_matrix
 
@@ -109,13 +110,12 @@ class MapConversion:
             axis=-1,
         )
         metres = local / (self.scale * np.asarray(self.factors)) * self.project_unit
-        return metres @ self.wcs[:3, :3].T + self.wcs[:3, 3]
+        return apply(self.wcs, metres)
 
     def to_map(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) float64 metres, project frame → (..., 3) map coordinates (map unit)."""
         p = np.asarray(points, np.float64)
-        inverse = np.linalg.inv(self.wcs)
-        local = (p @ inverse[:3, :3].T + inverse[:3, 3]) / self.project_unit
+        local = apply(invert(self.wcs), p) / self.project_unit
         local = local * self.scale * np.asarray(self.factors)
         c, s = math.cos(self.angle), math.sin(self.angle)
         return np.stack(

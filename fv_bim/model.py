@@ -43,11 +43,13 @@ from fv_vision.errors import ElementError, FvWarning, ModelError
 __all__ = [
     "Model",
     "open_model",
+    "model_of_file",
     "placement_matrix",
     "placement_chain",
     "axis_placement_matrix",
     "parts_of",
     "whole_of",
+    "wholes_of",
     "SCHEMAS",
     "MAX_COORDINATE",
     "MAX_PLACEMENT_DEPTH",
@@ -129,6 +131,16 @@ def open_model(path: str | os.PathLike) -> Model:
         ) from None
     except (ifcopenshell.Error, OSError) as error:
         raise ModelError(f"{path}: cannot be read as IFC ({error}).") from None
+    return model_of_file(ifc, path, repairs=_repairs(path, ifc))
+
+
+def model_of_file(ifc: ifcopenshell.file, path: str | os.PathLike, *, repairs: str = "") -> Model:
+    """A :class:`Model` around an IFC file already open in memory (Bonsai's live project),
+    not a copy: the same schema and unit checks as :func:`open_model`. ``path`` is where the
+    file lives (for messages, and so no output overwrites it); ``repairs`` what IfcOpenShell
+    changed on reading, when known.
+    """
+    path = Path(path)
     if ifc.schema not in SCHEMAS:
         raise ModelError(
             f"{path}: schema {ifc.schema_identifier} is not supported; "
@@ -146,7 +158,7 @@ def open_model(path: str | os.PathLike) -> Model:
         schema=ifc.schema,
         unit_scale=unit_scale,
         unit_name=unit_name,
-        repairs=_repairs(path, ifc),
+        repairs=repairs,
     )
 
 
@@ -175,6 +187,24 @@ def whole_of(element):
     ):
         return relation.RelatingObject
     return None
+
+
+def wholes_of(element) -> list:
+    """Every element ``element`` is part of, nearest first (its assembly, that one's wall, the
+    storey, ...). A file whose aggregation leads back to an element is refused
+    (:class:`ModelError`), never walked for ever."""
+    found, seen = [], {element.id()}
+    whole = whole_of(element)
+    while whole is not None:
+        if whole.id() in seen:
+            raise ModelError(
+                f"#{whole.id()} {whole.is_a()}: its aggregation or nesting leads back to itself "
+                "(a cycle); expected a tree of parts."
+            )
+        seen.add(whole.id())
+        found.append(whole)
+        whole = whole_of(whole)
+    return found
 
 
 def placement_matrix(model: Model, product_or_placement) -> np.ndarray:

@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fv_vision.errors import FvWarning, RegistrationError
-from fv_vision.transforms import check_transform
+from fv_vision.errors import FvWarning, RegistrationError, StakeError
+from fv_vision.transforms import apply, check_transform
 
 from .results import Registration
 
@@ -146,6 +146,10 @@ def register_capture(
     from .georef import stakes_from_model
     from .stakes import observe, read_observations, read_stakes
 
+    if stakes_path is None and model is None:
+        raise StakeError(
+            "no stakes: give a stakes CSV, or a model whose IfcAnnotations carry the stakes."
+        )
     if depth is None:
         depth = filter_capture(capture)
     if stakes_path:
@@ -228,7 +232,7 @@ def _fit(camera: np.ndarray, project: np.ndarray, similarity: bool) -> tuple[np.
 
 
 def _residuals(matrix: np.ndarray, camera: np.ndarray, project: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(camera @ matrix[:3, :3].T + matrix[:3, 3] - project, axis=1)
+    return np.linalg.norm(apply(matrix, camera) - project, axis=1)
 
 
 def _wrong_stakes(camera, project, names, similarity, max_rms, outlier):

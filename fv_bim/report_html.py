@@ -44,11 +44,11 @@ from fv_vision.overlay import colorize_depth
 
 from .results import CheckRun, ElementCheck, deviation_state
 
-__all__ = ["render_html", "plan_view_svg", "depth_view_svg", "tolerance_colour", "COLOURS"]
+__all__ = ["render_html", "plan_view_svg", "depth_view_svg", "tolerance_color", "COLORS"]
 
 #: Colours of a deviation against the tolerance: within, within twice, beyond.
-COLOURS = {"within": "#1a7f37", "near": "#d4860b", "beyond": "#c62828"}
-_LEVEL = {colour: level for level, colour in COLOURS.items()}
+COLORS = {"within": "#1a7f37", "near": "#d4860b", "beyond": "#c62828"}
+_LEVEL = {color: level for level, color in COLORS.items()}
 _PLANNED_FILL = "#d9dde3"
 _PLANNED_LINE = "#4b5563"
 _AS_BUILT = "#1565c0"
@@ -88,14 +88,14 @@ def render_html(run: CheckRun, *, inputs: tuple = ()) -> str:
     )
 
 
-def tolerance_colour(distance: float, tolerance: float) -> str:
+def tolerance_color(distance: float, tolerance: float) -> str:
     """The colour of a deviation: green ≤ tolerance, amber ≤ 2 × tolerance, red beyond.
 
     Example:
-        >>> [tolerance_colour(d, 0.02) for d in (0.02, 0.03, 0.05)] == list(COLOURS.values())
+        >>> [tolerance_color(d, 0.02) for d in (0.02, 0.03, 0.05)] == list(COLORS.values())
         True
     """
-    return COLOURS[deviation_state(distance, tolerance)]
+    return COLORS[deviation_state(distance, tolerance)]
 
 
 def plan_view_svg(check: ElementCheck, *, tolerance: float) -> str:
@@ -187,7 +187,7 @@ def _arrows(
     parts = []
     tips = planned + factor * (measured - planned)
     for start, tip, distance in zip(to_svg(planned), to_svg(tips), distances, strict=True):
-        colour = tolerance_colour(float(distance), tolerance)
+        colour = tolerance_color(float(distance), tolerance)
         parts.append(
             f'<line x1="{start[0]:.1f}" y1="{start[1]:.1f}" x2="{tip[0]:.1f}" y2="{tip[1]:.1f}" '
             f'stroke="{colour}" stroke-width="2.5" marker-end="url(#tip-{_LEVEL[colour]})"/>'
@@ -373,7 +373,7 @@ def _table(run: CheckRun) -> str:
         for check, member in ((element, False), *((m, True) for m in element.members)):
             dev = check.deviation
             ok = dev.within_tolerance
-            colour = tolerance_colour(dev.hausdorff, run.tolerance)
+            colour = tolerance_color(dev.hausdorff, run.tolerance)
             rows.append(
                 f'<tr class="{"member" if member else "assembly"}">'
                 f"<td>{_e(_label(check))}<br><small>{_e(check.ifc_class)} · "
@@ -428,7 +428,7 @@ def _arrow_defs() -> str:
     markers = "".join(
         f'<marker id="tip-{level}" viewBox="0 0 10 10" refX="8" refY="5" markerWidth="5" '
         f'markerHeight="5" orient="auto"><path d="M0,0 L10,5 L0,10 z" fill="{colour}"/></marker>'
-        for level, colour in COLOURS.items()
+        for level, colour in COLORS.items()
     )
     return (
         '<svg width="0" height="0" style="position:absolute" aria-hidden="true">'

@@ -39,6 +39,7 @@ __all__ = [
     "PSET_LENGTHS",
     "STATES",
     "STATE_LABELS",
+    "NEAR_FACTOR",
     "deviation_state",
     "flatten_checks",
 ]
@@ -60,6 +61,8 @@ PSET_LENGTHS = (
 #: How a deviation reads against its tolerance, in the legend's order; "unchecked" is for
 #: elements no check measured. The CLI table, the HTML report and the add-on all use these.
 STATES = ("within", "near", "beyond", "unchecked")
+#: "near" reaches this many tolerances; beyond it is "beyond".
+NEAR_FACTOR = 2.0
 STATE_LABELS = {
     "within": "within tolerance",
     "near": "up to twice the tolerance",
@@ -78,7 +81,7 @@ def deviation_state(distance: float, tolerance: float) -> str:
         raise FvError(f"tolerance is {tolerance!r}; expected a positive length in metres.")
     if distance <= tolerance:
         return "within"
-    return "near" if distance <= 2 * tolerance else "beyond"
+    return "near" if distance <= NEAR_FACTOR * tolerance else "beyond"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

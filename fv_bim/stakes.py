@@ -47,9 +47,8 @@ from .model import Model
 
 __all__ = [
     "CRS",
-    "MAX_COORDINATE",
+    "MAX_STAKE_COORDINATE",
     "Observations",
-    "StakeError",
     "observe",
     "read_observations",
     "read_stakes",
@@ -60,7 +59,7 @@ CRS = ("project", "map")
 #: The largest coordinate a stakes or observations CSV may hold, in the file's unit. UTM
 #: northings reach 1e7 m, which is 1e10 in a millimetre map unit; anything larger is a typo
 #: or garbage, and numbers near 1e308 overflow in the registration's sums of squares.
-MAX_COORDINATE = 1e10
+MAX_STAKE_COORDINATE = 1e10
 
 
 # ----------------------------------------------------------------------------- reading CSV
@@ -153,11 +152,11 @@ def _rows(path: Path, header, lines, columns, what: str) -> list[tuple[str, list
                     f"{path} line {number}: field {column} of {what} {name!r} is {text!r}; "
                     "expected a number."
                 )
-            if abs(value) > MAX_COORDINATE:
+            if abs(value) > MAX_STAKE_COORDINATE:
                 raise StakeError(
                     f"{path} line {number}: field {column} of {what} {name!r} is {text}, "
                     f"which is no plausible coordinate; expected |{column}| <= "
-                    f"{MAX_COORDINATE:g} in the file's unit."
+                    f"{MAX_STAKE_COORDINATE:g} in the file's unit."
                 )
             values.append(value)
         rows.append((name, values, number))

@@ -45,6 +45,10 @@ from .faces import FacePolygon, choose_side, face_polygon, planar_faces, unite
 
 __all__ = ["TargetPoint", "Targets", "target_points", "targets_json", "targets_csv"]
 
+#: The largest distance between targets (metres) and their distance from a member's ends:
+#: a nailing pattern of 150 mm, 20 mm in from the ends.
+DEFAULT_SPACING, DEFAULT_EDGE = 0.15, 0.02
+
 
 @dataclass(frozen=True, eq=False)
 class TargetPoint:
@@ -93,8 +97,8 @@ def target_points(
     model,
     element,
     *,
-    spacing: float = 0.15,
-    edge: float = 0.02,
+    spacing: float = DEFAULT_SPACING,
+    edge: float = DEFAULT_EDGE,
     toward: np.ndarray | None = None,
     transform: np.ndarray | None = None,
 ) -> Targets:

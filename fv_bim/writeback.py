@@ -54,7 +54,14 @@ from fv_vision.output import atomic_path, check_output_path
 from .model import Model
 from .results import PSET_LENGTHS, PSET_NAME, Deviation, ElementCheck, flatten_checks
 
-__all__ = ["annotate", "write_deviations", "read_deviation", "pset_properties"]
+__all__ = [
+    "annotate",
+    "write_deviations",
+    "write_ifc",
+    "check_ifc_path",
+    "read_deviation",
+    "pset_properties",
+]
 
 #: The output suffix :func:`write_deviations` accepts (IFC STEP physical files).
 IFC_SUFFIX = ".ifc"
@@ -74,16 +81,35 @@ def write_deviations(
     path in ``inputs`` (:class:`OutputError`). The path is checked before the model is touched;
     the file appears at once, complete, or not at all. Returns ``out_path`` as a Path.
 
-    A model IfcOpenShell repaired on reading (``model.repairs``) is written as repaired, so
-    the new file differs from the plan beyond the property sets: an :class:`FvWarning` says
-    so.
+    A model IfcOpenShell repaired on reading is written as repaired, with a warning
+    (:func:`write_ifc`).
     """
-    out = Path(out_path)
+    out = check_ifc_path(out_path, inputs=(model.path, *inputs))
+    annotate(model, checks)
+    return write_ifc(model, out, inputs=inputs)
+
+
+def check_ifc_path(path: str | os.PathLike, *, inputs: tuple = ()) -> Path:
+    """``path`` as a Path after checking it can take a new IFC: a ``.ifc`` name in an existing
+    folder, none of ``inputs`` (:class:`OutputError` otherwise). Call it before the work that
+    produces the file, so a bad name is refused at once."""
+    out = Path(path)
     if out.suffix.lower() != IFC_SUFFIX:
         raise OutputError(f"{out}: the output IFC must be a {IFC_SUFFIX} file.")
+    return check_output_path(out, inputs=inputs)
+
+
+def write_ifc(model: Model, path: str | os.PathLike, *, inputs: tuple = ()) -> Path:
+    """Write ``model.file`` as it is now to a new IFC at ``path``, atomically, never over the
+    model's own file or ``inputs``. The one IFC writer of FrameVision (``fv check``, the
+    add-on's Save IFC As).
+
+    A model IfcOpenShell repaired on reading (``model.repairs``) is written as repaired, so
+    the new file differs from the plan beyond what FrameVision added: an :class:`FvWarning`
+    says so.
+    """
     guarded = (model.path, *inputs)
-    check_output_path(out, inputs=guarded)
-    annotate(model, checks)
+    out = check_ifc_path(path, inputs=guarded)
     with atomic_path(out, inputs=guarded) as tmp:
         model.file.write(str(tmp))
     if model.repairs:
@@ -91,7 +117,7 @@ def write_deviations(
             f"the new IFC differs from {model.path.name} beyond {PSET_NAME}: IfcOpenShell "
             f"repaired the plan on reading ({model.repairs}) and the repair was written.",
             FvWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
     return out
 

@@ -102,7 +102,17 @@ def all_or_nothing(paths: Iterable, *, inputs: Iterable = ()) -> Iterator[list[P
     try:
         for out in outs:
             temps.append(_temporary(out))
-        yield list(temps)
+        try:
+            yield list(temps)
+        except OutputError as error:
+            # A writer handed a temporary path names it in its message; the user knows the
+            # output by its own name.
+            message = str(error)
+            for temp, out in zip(temps, outs, strict=False):
+                message = message.replace(str(temp), str(out)).replace(temp.name, out.name)
+            if message == str(error):
+                raise
+            raise OutputError(message) from None
         for temp, out in zip(temps, outs, strict=True):
             try:
                 os.replace(temp, out)

@@ -263,3 +263,24 @@ def test_chosen_elements_typed_then_selected_then_active(square_model):
     assert core.chosen_elements(plan, "", ["object c", "object c", None], "object d") == ["c"]
     assert core.chosen_elements(plan, "", [None], "object d") == ["d"]
     assert core.chosen_elements(plan, "", [], None) == []
+
+
+def test_an_aggregation_cycle_is_refused_not_walked_for_ever(tmp_path):
+    import ifcopenshell
+    import ifcopenshell.api
+
+    from fv_bim.model import open_model
+    from fv_vision.errors import ModelError
+
+    f = ifcopenshell.file(schema="IFC4")
+    ifcopenshell.api.run("root.create_entity", f, ifc_class="IfcProject", name="P")
+    ifcopenshell.api.run("unit.assign_unit", f)
+    a = ifcopenshell.api.run("root.create_entity", f, ifc_class="IfcElementAssembly", name="A")
+    b = ifcopenshell.api.run("root.create_entity", f, ifc_class="IfcElementAssembly", name="B")
+    f.createIfcRelAggregates(ifcopenshell.guid.new(), None, None, None, a, [b])
+    f.createIfcRelAggregates(ifcopenshell.guid.new(), None, None, None, b, [a])
+    path = tmp_path / "cycle.ifc"
+    f.write(str(path))
+    model = open_model(path)
+    with pytest.raises(ModelError, match="leads back to itself"):
+        core.element_states(model, types.SimpleNamespace(all_checks=()))

@@ -43,3 +43,53 @@ def test_an_output_over_an_input_or_twice_is_refused(tmp_path):
 def test_outputs_get_ordinary_permissions(tmp_path):
     path = write_text(tmp_path / "out.txt", "x")
     assert path.stat().st_mode & 0o044 == 0o044  # readable by others, unlike a mkstemp file
+
+
+def test_an_input_named_like_a_temporary_output_is_neither_written_nor_removed(tmp_path):
+    # The earlier scheme staged o.ifc as ".o.partial.ifc", input or not, and removed it.
+    import shutil
+    import subprocess
+    import sys
+
+    from conftest import SAMPLE_MODELS
+
+    plan = tmp_path / ".o.partial.ifc"
+    shutil.copy(SAMPLE_MODELS / "square_extrusion.ifc", plan)
+    before = plan.read_bytes()
+    done = subprocess.run(
+        [sys.executable, "-m", "fv_bim.cli", "check", str(plan),
+         str(SAMPLE_MODELS / "captures" / "square_ok.npz"), "--element", "2wm$rOUkDVYxf97ugwTJKF",
+         "--obs", str(SAMPLE_MODELS / "captures" / "square_ok.obs.csv"),
+         "--out", str(tmp_path / "o.ifc")],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert plan.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".o.partial.ifc", "o.ifc"]
+
+
+def test_a_writer_failing_on_its_temporary_is_reported_under_the_output_name(tmp_path):
+    out = tmp_path / "report.json"
+    with pytest.raises(OutputError) as caught:
+        with all_or_nothing([out]) as (temp,):
+            raise OutputError(f"{temp}: holds a number that is not finite.")
+    assert str(caught.value) == f"{out}: holds a number that is not finite."
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_wrong_ifc_suffix_is_refused_at_once_by_its_own_name(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import SAMPLE_MODELS
+
+    done = subprocess.run(
+        [sys.executable, "-m", "fv_bim.cli", "check", str(SAMPLE_MODELS / "square_extrusion.ifc"),
+         str(SAMPLE_MODELS / "captures" / "square_ok.npz"), "--element", "2wm$rOUkDVYxf97ugwTJKF",
+         "--obs", str(SAMPLE_MODELS / "captures" / "square_ok.obs.csv"),
+         "--out", str(tmp_path / "out.txt")],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert done.returncode == 2
+    assert done.stderr == f"error: {tmp_path / 'out.txt'}: the output IFC must be a .ifc file.\n"
+    assert list(tmp_path.iterdir()) == []

@@ -29,7 +29,7 @@ from fv_bim.report import (
     write_report_html,
     write_report_json,
 )
-from fv_bim.report_html import COLOURS, plan_view_svg
+from fv_bim.report_html import COLORS, plan_view_svg
 from fv_bim.results import PSET_LENGTHS, CheckRun, Deviation, ElementCheck, Registration
 from fv_vision.errors import FvError, OutputError
 from fv_vision.sim import paper_frame, pose_facing, simulate_capture
@@ -262,11 +262,11 @@ def test_plan_view_states_exaggeration_only_when_needed(failing_run, passing_run
     assert "arrows ×50" in plan_view_svg(small, tolerance=0.02)
     assert "same scale" in plan_view_svg(big, tolerance=0.02)
     svg = plan_view_svg(check, tolerance=0.01)
-    assert svg.count(f'fill="{COLOURS["near"]}"') == len(check.planned)
-    assert svg.count(f'fill="{COLOURS["beyond"]}"') == own_vertices(check, check.members[0])
+    assert svg.count(f'fill="{COLORS["near"]}"') == len(check.planned)
+    assert svg.count(f'fill="{COLORS["beyond"]}"') == own_vertices(check, check.members[0])
     svg = plan_view_svg(big, tolerance=0.02)
     every = len(big.planned) + sum(own_vertices(big, m) for m in big.members)
-    assert svg.count(f'fill="{COLOURS["beyond"]}"') == every
+    assert svg.count(f'fill="{COLORS["beyond"]}"') == every
 
 
 def own_vertices(check, member) -> int:

@@ -14,15 +14,14 @@ from conftest import SAMPLE_MODELS, shared_data
 from fv_bim.georef import MapConversion, map_conversion, stakes_from_model
 from fv_bim.model import open_model
 from fv_bim.stakes import (
-    MAX_COORDINATE,
+    MAX_STAKE_COORDINATE,
     Observations,
-    StakeError,
     observe,
     read_observations,
     read_stakes,
 )
 from fv_vision.capture import Capture
-from fv_vision.errors import FvWarning, ModelError
+from fv_vision.errors import FvWarning, ModelError, StakeError
 from fv_vision.filters import filter_capture
 from fv_vision.sim import d455_intrinsics, paper_frame, pose_facing, simulate_capture
 
@@ -79,9 +78,9 @@ def test_a_coordinate_no_survey_can_have_is_refused_naming_the_line_and_field(tm
 
 def test_the_largest_plausible_coordinate_is_kept(tmp_path):
     # A UTM northing in a millimetre map unit is near the limit and still a coordinate.
-    northing = f"{MAX_COORDINATE:.1f}"
+    northing = f"{MAX_STAKE_COORDINATE:.1f}"
     path = write(tmp_path / "s.csv", f"name,x,y,z\nS1,500000000.0,{northing},3\n")
-    assert read_stakes(path)["S1"][1] == MAX_COORDINATE
+    assert read_stakes(path)["S1"][1] == MAX_STAKE_COORDINATE
 
 
 def test_a_missing_stakes_file_and_an_unknown_crs_are_refused(tmp_path):

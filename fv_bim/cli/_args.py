@@ -1,8 +1,8 @@
-"""Argument types and options the subcommands share, at argparse level only (nothing here
-imports a library module, so building a parser stays quick).
+"""Argument types and options the subcommands share, at argparse level only (it imports
+only :mod:`fv_vision.units` and the errors, so building a parser stays quick).
 
-Numbers on the command line are plain decimals: ``float()`` and ``int()`` would also take
-``1_0`` (ten), ``٣`` or ``inf``, which a user typing a pixel or a length never means.
+Numbers on the command line are plain decimals (:func:`fv_vision.units.plain_float`):
+``1_0``, ``٣`` or ``inf`` are refused.
 
 Example:
     >>> parse_seed("424,120")
@@ -14,22 +14,9 @@ Example:
 from __future__ import annotations
 
 import argparse
-import re
 
 from fv_vision.errors import FvError
-
-_INTEGER = re.compile(r"[+-]?[0-9]+")
-_DECIMAL = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
-
-
-def plain_int(text: str) -> int | None:
-    """``text`` as an integer if it is plain decimal digits (with an optional sign), else None."""
-    return int(text) if _INTEGER.fullmatch(text) else None
-
-
-def plain_float(text: str) -> float | None:
-    """``text`` as a float if it is a plain decimal number (``0.15``, ``-2``, ``1e-3``), else None."""
-    return float(text) if _DECIMAL.fullmatch(text) else None
+from fv_vision.units import plain_float, plain_int
 
 
 def parse_seed(text: str) -> tuple[int, int]:

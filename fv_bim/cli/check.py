@@ -58,22 +58,24 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fv_vision.output import check_output_paths
+    from fv_vision.units import parse_length
 
     from ..check import (
         EXIT_FAILED,
         EXIT_PASSED,
         check_files,
         check_tolerance,
-        parse_length,
         write_outputs,
     )
     from ..report import format_run
+    from ..writeback import check_ifc_path
 
     tolerance = check_tolerance(parse_length(args.tolerance), name="--tolerance")
     seeds = [parse_seed(text) for text in args.seed or ()]
     inputs = tuple(p for p in (args.model, args.capture, args.stakes, args.obs) if p)
     outputs = [p for p in (args.out, args.report, args.html) if p]
     check_output_paths(outputs, inputs=inputs)
+    check_ifc_path(args.out, inputs=inputs)
     model, run_ = check_files(
         args.model,
         args.capture,

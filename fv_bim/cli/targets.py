@@ -24,6 +24,8 @@ def parse_vector(text: str, option: str) -> tuple[float, float, float]:
 
 
 def add_parser(subparsers) -> None:
+    from ..targets import DEFAULT_EDGE, DEFAULT_SPACING
+
     parser = subparsers.add_parser(
         "targets",
         help=HELP,
@@ -41,16 +43,16 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--spacing",
         type=length("--spacing"),
-        default=0.15,
+        default=DEFAULT_SPACING,
         metavar="M",
-        help="largest distance between targets, metres (default 0.15)",
+        help=f"largest distance between targets, metres (default {DEFAULT_SPACING})",
     )
     parser.add_argument(
         "--edge",
         type=length("--edge"),
-        default=0.02,
+        default=DEFAULT_EDGE,
         metavar="M",
-        help="distance of the end targets from a member's ends, metres (default 0.02)",
+        help=f"distance of the end targets from a member's ends, metres (default {DEFAULT_EDGE})",
     )
     parser.add_argument(
         "--transform",

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fv_vision.errors import FvError
+from fv_vision.sim import MAX_FRAMES
 from fv_vision.transforms import check_transform
 
 from .checks import is_number
@@ -38,8 +39,6 @@ __all__ = ["read_camera", "read_moves", "MAX_WIDTH", "MAX_HEIGHT", "MAX_FRAMES"]
 MAX_WIDTH = 1280
 #: The tallest image a pose may ask for, pixels: the D4xx's tallest stream (infrared) is 800.
 MAX_HEIGHT = 800
-#: The most frames a pose may ask for: 10 s at 30 fps, 600 MB of depth at the largest size.
-MAX_FRAMES = 300
 
 _POSE_FIELDS = {
     "matrix",

@@ -10,7 +10,7 @@ import numpy as np
 from ..camera import D455, Intrinsics, StereoSensor
 from ..capture import Capture
 from ..errors import FvError
-from ..transforms import check_transform
+from ..transforms import apply, check_transform
 from ._raycast import SURFACES, Disc, Objects, Solid, render, target_visibility
 from ._shapes import BOARD_FACE, FrameShape, d455_intrinsics
 from ._stereo import DEPTH_SCALE, StereoModel, at_least, stereo_frames
@@ -22,8 +22,8 @@ STAKE_RADIUS = 0.03  # a round survey target's radius, metres
 MAX_FRAMES = 300
 MAX_IMAGE_SIDE = 4096
 # The frames are held at once as uint16 (2 bytes a value): 300 frames of the largest D4xx
-# depth stream (1280 x 720) is 0.55 GB, as much as a simulation may take.
-MAX_DEPTH_VALUES = MAX_FRAMES * 1280 * 720
+# stream (1280 x 800) is 0.6 GB, as much as a simulation may take.
+MAX_DEPTH_VALUES = MAX_FRAMES * 1280 * 800
 # RGB of each surface for the capture's colour image: grey wall, pine boards, darker end grain,
 # orange survey targets.
 _SURFACE_RGB = np.array(
@@ -307,7 +307,7 @@ def _check_settings(frames, intrinsics, sensor, wall_distance) -> Intrinsics:
     if int(frames) * camera.width * camera.height > MAX_DEPTH_VALUES:
         raise FvError(
             f"frames is {frames} of {camera.width} x {camera.height} pixels; expected at most "
-            f"{MAX_DEPTH_VALUES:,} depth values (300 frames of 1280 x 720) in one simulation."
+            f"{MAX_DEPTH_VALUES:,} depth values (300 frames of 1280 x 800) in one simulation."
         )
     if not isinstance(sensor, StereoSensor):
         raise FvError(f"sensor is {type(sensor).__name__}; expected a StereoSensor such as D455.")
@@ -330,4 +330,4 @@ def _resolve_model(noise: bool, options: dict) -> StereoModel:
 
 def _to_camera(pose: np.ndarray, ring: np.ndarray) -> np.ndarray:
     local = np.column_stack([ring, np.zeros(len(ring))])
-    return local @ pose[:3, :3].T + pose[:3, 3]
+    return apply(pose, local)
