@@ -85,6 +85,7 @@ STATE_COLORS = {
     "within": (0.05, 0.60, 0.10, 1.0),
     "near": (1.00, 0.45, 0.00, 1.0),
     "beyond": (0.80, 0.03, 0.03, 1.0),
+    "unmeasured": (0.25, 0.35, 0.90, 1.0),
     "unchecked": (0.45, 0.45, 0.45, 1.0),
 }
 #: Beyond this distance from the project origin (metres) the scene gets its own origin:

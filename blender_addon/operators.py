@@ -204,11 +204,12 @@ class FV_OT_check(bpy.types.Operator):
                 tolerance=props.tolerance_m(),
             )
             props.cache_run(run)
-            failed = sum(not c.deviation.within_tolerance for c in run.all_checks)
-            return (
-                f"{len(run.all_checks)} checked, all within tolerance."
-                if not failed
-                else f"{failed} of {len(run.all_checks)} checked elements exceed the tolerance."
+            verdicts = [c.deviation.verdict for c in run.all_checks]
+            failed, unseen = verdicts.count("FAIL"), verdicts.count("NOT_MEASURED")
+            if not failed and not unseen:
+                return f"{len(verdicts)} checked, all within tolerance."
+            return f"{failed} of {len(verdicts)} checked elements exceed the tolerance" + (
+                f"; {unseen} not measured (too little seen)." if unseen else "."
             )
 
         return _attempt(self, action)

@@ -18,6 +18,7 @@ STATE_ICONS = {
     "within": _icon("COLLECTION_COLOR_04"),
     "near": _icon("COLLECTION_COLOR_02"),
     "beyond": _icon("COLLECTION_COLOR_01"),
+    "unmeasured": _icon("COLLECTION_COLOR_05"),
     "unchecked": _icon("OUTLINER_COLLECTION"),
 }
 
@@ -31,9 +32,10 @@ class FV_UL_results(bpy.types.UIList):
             text=("   " if item.member else "") + item.name,
             icon=STATE_ICONS.get(item.state, "NONE"),
         )
-        row.label(text=f"{1000 * item.hausdorff:.1f}")
-        row.label(text=f"{1000 * item.mean:.1f}")
-        row.label(text="yes" if item.within else "NO")
+        measured = item.state != "unmeasured"
+        row.label(text=f"{1000 * item.hausdorff:.1f}" if measured else "-")
+        row.label(text=f"{1000 * item.mean:.1f}" if measured else "-")
+        row.label(text=("yes" if item.within else "NO") if measured else "not measured")
 
 
 class FV_UL_residuals(bpy.types.UIList):

@@ -1,9 +1,11 @@
 """The as-built deviation of an element from its matched vertices.
 
 The figures are those of ``FV_AsBuiltDeviation`` (DESIGN.md): the paper's Hausdorff distance
-between the measured and the planned vertex sets (the worst case), the mean and RMS distance
-of the paired vertices, and the offset, the mean displacement as-built minus planned, a
-vector in the project frame. ``WithinTolerance`` is ``Hausdorff ≤ tolerance``.
+between the matched measured and planned vertices (the worst case), their mean and RMS
+distance, and the offset, the mean displacement as-built minus planned, a vector in the
+project frame; with how much of the element was measured (matched of planned vertices, the
+coverage of its outline). ``WithinTolerance`` is ``Hausdorff ≤ tolerance``; ``Verdict`` is
+NOT_MEASURED when too little was seen for one.
 
 Example: every vertex 3 mm to the right of its plan.
 
@@ -19,6 +21,7 @@ Example: every vertex 3 mm to the right of its plan.
 from __future__ import annotations
 
 import datetime
+import math
 
 import numpy as np
 
@@ -40,29 +43,40 @@ def measure_deviation(
     registration_rms: float,
     capture_source: str,
     checked_at: datetime.datetime,
+    planned_vertices: int | None = None,
+    coverage: float | None = None,
+    reason: str | None = None,
     measured_all: np.ndarray | None = None,
     planned_all: np.ndarray | None = None,
 ) -> Deviation:
     """The deviation of paired vertices: ``measured[i]`` is the as-built ``planned[i]``.
 
-    measured, planned : (M, 3) float64, metres, project frame. The Hausdorff distance is
-    taken between ``measured_all`` and ``planned_all`` (the whole vertex sets, so a corner
-    without a partner counts) when given, else between the pairs.
+    measured, planned : (M, 3) float64, metres, project frame, the matched vertices only; the
+    Hausdorff distance, mean and RMS are over them (a vertex the capture did not see is
+    unmeasured, never guessed). planned_vertices : how many vertices the planned outline has
+    (default ``len(planned_all)``, else M). coverage : the share of the planned outline's
+    length that was measured, 0–1 (default: the share of planned vertices matched). reason : why too little was seen, for the report
+    (occluded, out of view, not found). ``measured_all`` is not used: Hausdorff is over the
+    matched vertices only.
     """
-    measured = np.asarray(measured, np.float64)
-    planned = np.asarray(planned, np.float64)
+    measured = np.asarray(measured, np.float64).reshape(-1, 3)
+    planned = np.asarray(planned, np.float64).reshape(-1, 3)
+    if planned_vertices is None:
+        planned_vertices = len(planned_all) if planned_all is not None else len(planned)
     distances = np.linalg.norm(measured - planned, axis=1)
-    whole_measured = measured if measured_all is None else measured_all
-    whole_planned = planned if planned_all is None else planned_all
+    seen = len(distances) > 0
     return Deviation(
-        hausdorff=hausdorff(whole_measured, whole_planned),
-        mean=float(distances.mean()),
-        rms=float(np.sqrt(np.mean(distances**2))),
-        offset=(measured - planned).mean(axis=0),
+        hausdorff=hausdorff(measured, planned) if seen else math.nan,
+        mean=float(distances.mean()) if seen else math.nan,
+        rms=float(np.sqrt(np.mean(distances**2))) if seen else math.nan,
+        offset=(measured - planned).mean(axis=0) if seen else np.full(3, math.nan),
         tolerance=float(tolerance),
         registration_rms=float(registration_rms),
         matched_vertices=len(distances),
         capture_source=capture_source,
         method=METHOD,
         checked_at=checked_at,
+        planned_vertices=int(planned_vertices),
+        coverage=None if coverage is None else float(coverage),
+        reason=reason,
     )

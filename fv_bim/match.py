@@ -41,6 +41,8 @@ __all__ = [
     "guided_seed",
     "face_match",
     "pair_vertices",
+    "match_gate",
+    "merge_close",
     "member_vertices",
     "MemberVertices",
 ]
@@ -49,6 +51,12 @@ __all__ = [
 MAX_ANGLE_DEG = 20.0
 #: Largest distance of the measured plane from the planned one (metres, at the face centre).
 MAX_OFFSET = 0.15
+#: A measured and a planned vertex farther apart than this many tolerances (plus
+#: :data:`GATE_SIGMAS` of noise) are not one vertex: five tolerances still pair a board
+#: built far off (it FAILs), while a pair metres apart (a corner of another face, an export's
+#: stray vertex) is refused.
+GATE_TOLERANCES = 5.0
+GATE_SIGMAS = 6.0
 #: Pixels a guided seed keeps from the image border: plane growing first fits the 5 x 5
 #: window around the seed (``fv_vision.plane``), which must lie inside the image.
 SEED_MARGIN = 2
@@ -137,13 +145,60 @@ def face_match(
     return FaceMatch(angle_deg=float(angle), offset=float(offset), overlap=float(overlap))
 
 
-def pair_vertices(measured: np.ndarray, planned: np.ndarray) -> Pairs:
-    """Pair (N, 3) measured with (M, 3) planned vertices by assignment; min(N, M) pairs."""
+def pair_vertices(measured: np.ndarray, planned: np.ndarray, *, gate: float | None = None) -> Pairs:
+    """Pair (N, 3) measured with (M, 3) planned vertices by assignment: at most min(N, M)
+    pairs, and with ``gate`` (metres, :func:`match_gate`) none farther apart than it — a
+    planned vertex with no measured one within the gate is unmeasured, not paired with a
+    corner of something else.
+
+    >>> planned = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 1.0]])
+    >>> measured = np.array([[0.004, 0, 0], [1.003, 0, 0], [4.0, 0, 1.0]])
+    >>> pair_vertices(measured, planned, gate=0.1).planned_index.tolist()
+    [0, 1]
+    """
     rows, cols = match_vertices(measured, planned)
+    if gate is not None:
+        near = np.linalg.norm(measured[rows] - planned[cols], axis=1) <= gate
+        rows, cols = rows[near], cols[near]
     order = np.argsort(cols)
     return Pairs(
         measured=measured[rows[order]], planned=planned[cols[order]], planned_index=cols[order]
     )
+
+
+def match_gate(tolerance: float, noise: float = 0.0) -> float:
+    """The farthest apart (metres) a measured and a planned vertex may be to pair: well
+    beyond the tolerance (a vertex built far off must still pair, and FAIL), never so far that
+    a corner of another board pairs instead.
+
+    ``noise`` : the vertices' measurement noise, metres (1 sigma).
+
+    >>> round(match_gate(0.02, 0.002), 3)
+    0.112
+    """
+    return GATE_TOLERANCES * float(tolerance) + GATE_SIGMAS * float(noise)
+
+
+def merge_close(points: np.ndarray, separation: float) -> np.ndarray:
+    """(N, 3) points with each run of points closer than ``separation`` (metres) along the
+    list merged into their mean: an outline's near-duplicate vertices (an export's 1 mm
+    steps), which no sensor can tell apart, become one vertex. The first and last points of
+    a closed loop are merged too. Returns (K, 3), K ≤ N, in the same order.
+
+    >>> loop = np.array([[0, 0, 0], [1, 0, 0], [1.001, 0, 0], [1, 0, 1], [0, 0, 1.0]])
+    >>> merge_close(loop, 0.005).round(4).tolist()
+    [[0.0, 0.0, 0.0], [1.0005, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, 0.0, 1.0]]
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    groups: list[list[np.ndarray]] = []
+    for point in points:
+        if groups and np.linalg.norm(point - groups[-1][-1]) < separation:
+            groups[-1].append(point)
+        else:
+            groups.append([point])
+    if len(groups) > 1 and np.linalg.norm(groups[0][0] - groups[-1][-1]) < separation:
+        groups[0] = groups.pop() + groups[0]
+    return np.array([np.mean(group, axis=0) for group in groups]).reshape(-1, 3)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -19,7 +19,7 @@ Example:
     ...                np.ones((4, 4)), (frame,), 0.02, when)
     >>> report = report_json(run)
     >>> report["passed"], report["summary"], report["elements"][0]["HausdorffDistance"]
-    (True, {'elements': 1, 'within_tolerance': 1}, 0.012)
+    (True, {'elements': 1, 'within_tolerance': 1, 'verdicts': {'PASS': 1, 'FAIL': 0, 'NOT_MEASURED': 0}}, 0.012)
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from fv_vision.errors import FvError
 from fv_vision.output import check_output_path, write_json, write_text
 
 from .report_html import render_html
-from .results import CheckRun
+from .results import VERDICTS, CheckRun
 
 __all__ = ["REPORT_VERSION", "report_json", "format_run", "write_report_json", "write_report_html"]
 
@@ -72,6 +72,7 @@ def report_json(run: CheckRun, *, inputs: tuple = ()) -> dict:
         "summary": {
             "elements": len(entries),
             "within_tolerance": sum(bool(e["WithinTolerance"]) for e in entries),
+            "verdicts": {v: sum(e["Verdict"] == v for e in entries) for v in VERDICTS},
         },
         "registration": registration,
         "elements": entries,
@@ -115,17 +116,29 @@ def format_run(run: CheckRun) -> str:
         for check, indent in ((element, ""), *((m, "  ") for m in element.members)):
             d = check.deviation
             label = f"{indent}{check.ifc_class} {check.name or check.global_id}"[:44]
-            offset = " ".join(f"{1000 * c:6.1f}" for c in d.offset)
-            verdict = "yes" if d.within_tolerance else f"NO ({d.state})"
+            offset = " ".join(_mm(c, 6) for c in d.offset)
+            if not d.measured:
+                verdict = f"not measured ({d.reason or 'too little seen'})"
+            else:
+                verdict = "yes" if d.within_tolerance else f"NO ({d.state})"
             lines.append(
-                f"{label:<44} {1000 * d.hausdorff:9.1f} {1000 * d.mean:6.1f} "
-                f"{1000 * d.rms:6.1f} {offset:>22}  {verdict}"
+                f"{label:<44} {_mm(d.hausdorff, 9)} {_mm(d.mean, 6)} "
+                f"{_mm(d.rms, 6)} {offset:>22}  {verdict}"
             )
-    failed = [c for c in run.all_checks if not c.deviation.within_tolerance]
+    checks = run.all_checks
+    failed = [c for c in checks if c.deviation.verdict == "FAIL"]
+    unseen = [c for c in checks if c.deviation.verdict == "NOT_MEASURED"]
     lines.append("")
-    lines.append(
-        "PASS: every checked element is within tolerance"
-        if not failed
-        else f"FAIL: {len(failed)} of {len(run.all_checks)} checked elements exceed {tol_mm:g} mm"
-    )
+    if not failed and not unseen:
+        lines.append("PASS: every checked element is within tolerance")
+    else:
+        parts = [f"{len(failed)} of {len(checks)} checked elements exceed {tol_mm:g} mm"] * bool(
+            failed
+        ) + [f"{len(unseen)} not measured (too little seen for a verdict)"] * bool(unseen)
+        lines.append("FAIL: " + "; ".join(parts))
     return "\n".join(lines)
+
+
+def _mm(metres: float, width: int) -> str:
+    """Millimetres right-aligned in ``width`` characters; a figure not measured is a dash."""
+    return f"{1000 * metres:{width}.1f}" if math.isfinite(metres) else f"{'-':>{width}}"

@@ -297,13 +297,38 @@ def depth_view_svg(check: ElementCheck, depth_rgb: np.ndarray) -> str:
 
 
 def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
-    moved = [m for m in element.members if not m.deviation.within_tolerance]
-    ok = element.deviation.within_tolerance and not moved
-    own = "within" if element.deviation.within_tolerance else "beyond"
+    moved = [m for m in element.members if m.deviation.verdict == "FAIL"]
+    unseen = [m for m in element.members if m.deviation.verdict == "NOT_MEASURED"]
+    dev = element.deviation
+    ok = dev.verdict == "PASS" and not moved and not unseen
+    failed = dev.verdict == "FAIL" or moved
+    pill = "PASS" if ok else "FAIL" if failed else "NOT MEASURED"
+    own = "within" if dev.within_tolerance else "beyond"
+    note = ""
     if moved:
-        note = "Members beyond the tolerance: " + ", ".join(_e(_label(m)) for m in moved) + "."
+        note = "Members beyond the tolerance: " + ", ".join(_e(_label(m)) for m in moved) + ". "
+    if unseen:
+        note += (
+            "Not measured (too little seen): "
+            + ", ".join(f"{_e(_label(m))} ({_e(m.deviation.reason or 'unseen')})" for m in unseen)
+            + ". "
+        )
+    if not note and element.members:
+        note = "All measured members within the tolerance."
+    measured = (
+        f"{dev.matched_vertices} of {dev.planned_vertices} planned vertices measured "
+        f"({100 * dev.coverage:.0f}% of the outline)."
+    )
+    if dev.measured:
+        headline = (
+            f"Hausdorff <b>{_mm(dev.hausdorff)}</b> ({own} ±{_mm(tolerance)}); "
+            f"offset {_vector_mm(dev.offset)}; {measured}"
+        )
     else:
-        note = "All measured members within the tolerance." if element.members else ""
+        headline = (
+            f"<b>Not measured</b> ({_e(dev.reason or 'too little seen')}): {measured} "
+            "No verdict without a capture that sees more of it."
+        )
     plan = plan_view_svg(element, tolerance=tolerance)
     plan_figure = (
         f'<figure style="width:{_svg_width(plan)}px">{plan}<figcaption>Plan view seen from the '
@@ -316,12 +341,10 @@ def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
     )
     return f"""
 <section class="element">
-  <h2><span class="pill {"ok" if ok else "bad"}">{"PASS" if ok else "FAIL"}</span>
+  <h2><span class="pill {"ok" if ok else "bad"}">{pill}</span>
     {_e(_label(element))}
     <small>{_e(element.ifc_class)} · <code>{_e(element.global_id)}</code></small></h2>
-  <p class="headline">Hausdorff <b>{_mm(element.deviation.hausdorff)}</b> ({own} ±{_mm(tolerance)});
-    offset {_vector_mm(element.deviation.offset)};
-    {element.deviation.matched_vertices} matched vertices.
+  <p class="headline">{headline}
     {note}</p>
   <div class="figures">
     <figure style="width:{_DEPTH_PX}px">{depth_view_svg(element, depth_rgb)}
@@ -373,7 +396,8 @@ def _table(run: CheckRun) -> str:
         for check, member in ((element, False), *((m, True) for m in element.members)):
             dev = check.deviation
             ok = dev.within_tolerance
-            colour = tolerance_color(dev.hausdorff, run.tolerance)
+            colour = tolerance_color(dev.hausdorff, run.tolerance) if dev.measured else "inherit"
+            word = ("yes" if ok else "no") if dev.measured else "not measured"
             rows.append(
                 f'<tr class="{"member" if member else "assembly"}">'
                 f"<td>{_e(_label(check))}<br><small>{_e(check.ifc_class)} · "
@@ -383,13 +407,13 @@ def _table(run: CheckRun) -> str:
                 f'<td class="num">{_mm(dev.mean, unit=False)}</td>'
                 f'<td class="num">{_mm(dev.rms, unit=False)}</td>'
                 f'<td class="num">{_vector_mm(dev.offset, unit=False)}</td>'
-                f'<td class="num">{dev.matched_vertices}</td>'
-                f'<td><span class="pill {"ok" if ok else "bad"}">{"yes" if ok else "no"}</span>'
+                f'<td class="num">{dev.matched_vertices} of {dev.planned_vertices}</td>'
+                f'<td><span class="pill {"ok" if ok else "bad"}">{word}</span>'
                 "</td></tr>"
             )
     return (
         "<table><thead><tr><th>Element</th><th>Hausdorff mm</th><th>Mean mm</th><th>RMS mm</th>"
-        "<th>Offset x, y, z mm</th><th>Vertices</th><th>Within tolerance</th></tr></thead>"
+        "<th>Offset x, y, z mm</th><th>Vertices measured</th><th>Within tolerance</th></tr></thead>"
         f"<tbody>{''.join(rows)}</tbody></table>"
     )
 
@@ -515,12 +539,17 @@ def _name_of_path(path) -> str:
 
 
 def _mm(metres: float, *, unit: bool = True) -> str:
+    if not math.isfinite(metres):
+        return "–"  # not measured: no figure, none guessed
     text = f"{metres * 1000:.1f}"
     return f"{text} mm" if unit else text
 
 
 def _vector_mm(vector, *, unit: bool = True) -> str:
-    text = ", ".join(f"{round(c * 1000, 1) + 0.0:+.1f}" for c in np.asarray(vector, np.float64))
+    vector = np.asarray(vector, np.float64)
+    if not np.isfinite(vector).all():
+        return "–"
+    text = ", ".join(f"{round(c * 1000, 1) + 0.0:+.1f}" for c in vector)
     return f"({text}) mm" if unit else text
 
 

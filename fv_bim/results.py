@@ -40,6 +40,9 @@ __all__ = [
     "STATES",
     "STATE_LABELS",
     "NEAR_FACTOR",
+    "VERDICTS",
+    "MIN_MATCHED",
+    "MIN_COVERAGE",
     "deviation_state",
     "flatten_checks",
 ]
@@ -60,13 +63,22 @@ PSET_LENGTHS = (
 
 #: How a deviation reads against its tolerance, in the legend's order; "unchecked" is for
 #: elements no check measured. The CLI table, the HTML report and the add-on all use these.
-STATES = ("within", "near", "beyond", "unchecked")
+STATES = ("within", "near", "beyond", "unmeasured", "unchecked")
 #: "near" reaches this many tolerances; beyond it is "beyond".
 NEAR_FACTOR = 2.0
+#: An element's verdicts (the pset's ``Verdict``); INCONCLUSIVE arrives with the uncertainty.
+VERDICTS = ("PASS", "FAIL", "NOT_MEASURED")
+#: Fewer matched vertices than this give no verdict (a member's own corners on its frame's
+#: face can be as few as two: a stud between two rails).
+MIN_MATCHED = 1
+#: Below this share of its planned outline measured an element gets no verdict: half its
+#: outline unseen, a shift along the unseen part would go unnoticed.
+MIN_COVERAGE = 0.5
 STATE_LABELS = {
     "within": "within tolerance",
     "near": "up to twice the tolerance",
     "beyond": "beyond twice the tolerance",
+    "unmeasured": "checked, too little seen for a verdict",
     "unchecked": "not checked",
 }
 
@@ -127,9 +139,18 @@ class Registration:
 class Deviation:
     """The as-built deviation of one element: the fields of ``FV_AsBuiltDeviation``.
 
-    hausdorff, mean, rms : metres, between matched measured and planned vertices.
-    offset : (3,) float64, metres, project frame: mean displacement, as-built minus planned.
-    tolerance, registration_rms : metres. checked_at : timezone-aware.
+    hausdorff, mean, rms : metres, over the matched (measured) vertices only; NaN when none
+    was matched. offset : (3,) float64, metres, project frame: mean displacement of the
+    matched vertices, as-built minus planned. tolerance, registration_rms : metres.
+    matched_vertices, planned_vertices : how many of the planned outline's vertices were
+    measured, of how many (the others are unmeasured: occluded, out of view, not found, and
+    never guessed). coverage : the share of the planned outline's length that was measured,
+    0–1. reason : why an element was not measured, when it was not. checked_at : aware.
+
+    ``verdict`` is NOT_MEASURED when too little was seen for one (fewer than
+    :data:`MIN_MATCHED` vertices, or a coverage below :data:`MIN_COVERAGE`), else PASS or FAIL
+    by ``hausdorff <= tolerance``. Without a coverage, the share of planned vertices matched
+    stands for it.
     """
 
     hausdorff: float
@@ -142,18 +163,47 @@ class Deviation:
     capture_source: str
     method: str
     checked_at: datetime.datetime
+    planned_vertices: int | None = None
+    coverage: float | None = None
+    reason: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.planned_vertices is None:
+            object.__setattr__(self, "planned_vertices", int(self.matched_vertices))
+        if self.coverage is None:  # no outline lengths known: the share of vertices measured
+            share = self.matched_vertices / self.planned_vertices if self.planned_vertices else 0
+            object.__setattr__(self, "coverage", float(share))
+        if not 0.0 <= self.coverage <= 1.0:
+            raise FvError(f"coverage is {self.coverage!r}; expected a share from 0 to 1.")
+
+    @property
+    def measured(self) -> bool:
+        """Whether enough of the element was seen for a verdict."""
+        return self.matched_vertices >= MIN_MATCHED and self.coverage >= MIN_COVERAGE
 
     @property
     def within_tolerance(self) -> bool:
-        return bool(self.hausdorff <= self.tolerance)
+        """``HausdorffDistance <= Tolerance`` (False for an element not measured)."""
+        return bool(self.measured and self.hausdorff <= self.tolerance)
+
+    @property
+    def verdict(self) -> str:
+        """One of :data:`VERDICTS`: PASS, FAIL or NOT_MEASURED."""
+        if not self.measured:
+            return "NOT_MEASURED"
+        return "PASS" if self.within_tolerance else "FAIL"
 
     @property
     def state(self) -> str:
-        """:func:`deviation_state` of the Hausdorff distance against the tolerance."""
+        """:func:`deviation_state` of the Hausdorff distance against the tolerance, or
+        "unmeasured"."""
+        if not self.measured:
+            return "unmeasured"
         return deviation_state(self.hausdorff, self.tolerance)
 
     def to_json(self) -> dict:
-        """The property set's names and values (lengths in metres, time as ISO 8601)."""
+        """The property set's names and values (lengths in metres, time as ISO 8601); the
+        lengths of an element not measured are None (JSON null), never guessed."""
         lengths = (
             self.hausdorff,
             self.mean,
@@ -162,10 +212,17 @@ class Deviation:
             self.tolerance,
             self.registration_rms,
         )
+        values = {
+            name: float(value) if math.isfinite(value) else None
+            for name, value in zip(PSET_LENGTHS, lengths, strict=True)
+        }
         return {
-            **{name: float(value) for name, value in zip(PSET_LENGTHS, lengths, strict=True)},
+            **values,
             "WithinTolerance": self.within_tolerance,
+            "Verdict": self.verdict,
+            "Coverage": float(self.coverage),
             "MatchedVertices": int(self.matched_vertices),
+            "PlannedVertices": int(self.planned_vertices),
             "CaptureSource": self.capture_source,
             "Method": self.method,
             "CheckedAt": self.checked_at.isoformat(),
@@ -200,12 +257,14 @@ class ElementCheck:
     members: tuple[ElementCheck, ...] = ()
 
     def to_json(self) -> dict:
-        """The report entry: identity plus the property set's fields."""
+        """The report entry: identity, the property set's fields and, for an element not
+        measured, the reason."""
         return {
             "global_id": self.global_id,
             "ifc_class": self.ifc_class,
             "name": self.name,
             **self.deviation.to_json(),
+            "reason": None if self.deviation.measured else self.deviation.reason,
         }
 
 
@@ -231,7 +290,8 @@ class CheckRun:
 
     @property
     def passed(self) -> bool:
-        return all(c.deviation.within_tolerance for c in self.all_checks)
+        """Every checked element PASSed (one not measured does not pass)."""
+        return all(c.deviation.verdict == "PASS" for c in self.all_checks)
 
 
 def flatten_checks(checks: Sequence[ElementCheck]) -> list[ElementCheck]:

@@ -164,14 +164,22 @@ def pset_properties(model: Model, deviation: Deviation, *, label: str = "deviati
     properties: dict = {}
     for name in PSET_LENGTHS:
         metres = values[name]
-        if not math.isfinite(metres):
+        if metres is None and not deviation.measured:
+            # Not measured: no figure is written (none is guessed), and an earlier check's
+            # figure is taken out (edit_pset deletes a property set to None).
+            properties[name] = None
+            continue
+        if metres is None or not math.isfinite(metres):
             raise FvError(f"{label}: {name} is {metres}; expected a finite length in metres.")
         properties[name] = model.file.createIfcLengthMeasure(_project_units(metres, model))
     stamp = deviation.checked_at.isoformat(timespec="seconds")
     date_type = "IfcLabel" if model.schema == "IFC2X3" else "IfcDateTime"
     properties |= {
         "WithinTolerance": model.file.createIfcBoolean(values["WithinTolerance"]),
+        "Verdict": model.file.createIfcLabel(values["Verdict"]),
+        "Coverage": model.file.createIfcNormalisedRatioMeasure(values["Coverage"]),
         "MatchedVertices": model.file.createIfcInteger(values["MatchedVertices"]),
+        "PlannedVertices": model.file.createIfcInteger(values["PlannedVertices"]),
         "CaptureSource": model.file.createIfcLabel(values["CaptureSource"]),
         "Method": model.file.createIfcLabel(values["Method"]),
         "CheckedAt": model.file.create_entity(date_type, stamp),

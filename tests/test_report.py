@@ -7,6 +7,7 @@ The run is built from real parts: the sample plan (sample_models/), its planned 
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import math
@@ -19,6 +20,7 @@ import pytest
 from _chromium import require_chromium, screenshot
 from conftest import SAMPLE_MODELS
 
+from fv_bim.deviation import measure_deviation
 from fv_bim.dread import trace_element
 from fv_bim.faces import frame_face, frame_members
 from fv_bim.model import open_model, placement_matrix
@@ -39,7 +41,10 @@ MODELS = {"square": "square_extrusion.ifc", "rectangle": "rectangle_extrusion.if
 PSET_FIELDS = (
     *PSET_LENGTHS,
     "WithinTolerance",
+    "Verdict",
+    "Coverage",
     "MatchedVertices",
+    "PlannedVertices",
     "CaptureSource",
     "Method",
     "CheckedAt",
@@ -197,14 +202,18 @@ def test_json_has_one_entry_per_checked_element_with_the_pset_fields(failing_run
         "obs.csv",
     ]
     assert report["passed"] is False and report["tolerance"] == 0.02
-    assert report["summary"] == {"elements": 5, "within_tolerance": 4}
+    assert report["summary"] == {
+        "elements": 5,
+        "within_tolerance": 4,
+        "verdicts": {"PASS": 4, "FAIL": 1, "NOT_MEASURED": 0},
+    }
     entries = report["elements"]
     assert [e["global_id"] for e in entries] == [
         check.global_id,
         *(m.global_id for m in check.members),
     ]
     for entry in entries:
-        assert set(entry) == {"global_id", "ifc_class", "name", "part_of", *PSET_FIELDS}
+        assert set(entry) == {"global_id", "ifc_class", "name", "part_of", "reason", *PSET_FIELDS}
     assert entries[0]["part_of"] is None and entries[0]["ifc_class"] == "IfcElementAssembly"
     assert {e["part_of"] for e in entries[1:]} == {check.global_id}
     assert entries[0]["HausdorffDistance"] == pytest.approx(0.012, abs=1e-9)
@@ -306,3 +315,43 @@ def test_the_terminal_table_reads_each_state_the_html_and_add_on_show(failing_ru
     frame = [line for line in table if "IfcElementAssembly" in line]
     assert frame[0].rstrip().endswith("yes")
     assert table[-1].startswith("FAIL: 1 of 5")
+
+
+def _unseen(check: ElementCheck, reason: str) -> ElementCheck:
+    """``check`` with nothing of it measured (all its planned vertices occluded)."""
+    dev = measure_deviation(
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+        tolerance=check.deviation.tolerance,
+        registration_rms=check.deviation.registration_rms,
+        capture_source="scan.npz",
+        checked_at=WHEN,
+        planned_vertices=len(check.planned),
+        reason=reason,
+    )
+    return dataclasses.replace(check, deviation=dev, planned=dev_empty, measured=dev_empty)
+
+
+dev_empty = np.zeros((0, 3))
+
+
+def test_an_element_not_measured_has_no_figures_a_reason_and_does_not_pass(passing_run, tmp_path):
+    frame = passing_run.elements[0]
+    hidden = _unseen(frame.members[0], "occluded")
+    run = dataclasses.replace(
+        passing_run, elements=(dataclasses.replace(frame, members=(hidden, *frame.members[1:])),)
+    )
+    assert passing_run.passed and not run.passed
+    entry = report_json(run)["elements"][1]
+    assert entry["Verdict"] == "NOT_MEASURED" and entry["reason"] == "occluded"
+    assert entry["HausdorffDistance"] is None and entry["OffsetX"] is None
+    assert entry["MatchedVertices"] == 0 and entry["PlannedVertices"] == len(
+        frame.members[0].planned
+    )
+    assert report_json(run)["summary"]["verdicts"]["NOT_MEASURED"] == 1
+    row = next(line for line in format_run(run).splitlines() if hidden.name in line)
+    assert row.rstrip().endswith("not measured (occluded)") and " nan" not in row
+    assert "not measured" in format_run(run).splitlines()[-1]
+    page = write_report_html(run, tmp_path / "r.html").read_text()
+    text = re.sub(r"base64,[^\"]+", "", page)  # the embedded depth image's bytes
+    assert "NOT MEASURED" in text and "occluded" in text and "nan" not in text.lower()

@@ -286,3 +286,69 @@ def test_validation_logger_would_catch_a_broken_file(tmp_path):
     f.createIfcPropertySet(ifcopenshell.guid.new(), None, PSET_NAME, None, [])
     f.write(str(tmp_path / "broken.ifc"))
     assert validation_errors(tmp_path / "broken.ifc") != []
+
+
+def test_verdict_coverage_and_counts_are_typed_and_an_unmeasured_element_gets_no_figures(
+    tmp_path,
+):
+    import dataclasses
+    import math
+
+    from fv_bim.deviation import measure_deviation
+
+    model = open_model(copy_model("square_extrusion.ifc", tmp_path))
+    check = frame_check(model, (0.004, 0.0, 0.0))
+    write_deviations(model, [check], tmp_path / "first.ifc")
+    written = ifcopenshell.open(str(tmp_path / "first.ifc"))
+    props = {
+        p.Name: p.NominalValue
+        for p in written.by_guid(check.global_id)
+        .IsDefinedBy[0]
+        .RelatingPropertyDefinition.HasProperties
+    }
+    assert props["Verdict"].is_a("IfcLabel") and props["Verdict"].wrappedValue == "PASS"
+    assert (
+        props["Coverage"].is_a("IfcNormalisedRatioMeasure") and props["Coverage"].wrappedValue == 1
+    )
+    assert props["PlannedVertices"].is_a("IfcInteger")
+
+    # The same element checked again from a capture that does not see it: its earlier
+    # figures are taken out, not left standing beside NOT_MEASURED.
+    unseen = measure_deviation(
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+        tolerance=0.02,
+        registration_rms=0.0015,
+        capture_source="later.npz",
+        checked_at=WHEN,
+        planned_vertices=len(check.planned),
+        reason="out of view",
+    )
+    assert math.isnan(unseen.hausdorff) and unseen.verdict == "NOT_MEASURED"
+    again = dataclasses.replace(check, deviation=unseen, members=())
+    model = open_model(tmp_path / "first.ifc")
+    write_deviations(model, [again], tmp_path / "second.ifc")
+    values = read_deviation(open_model(tmp_path / "second.ifc"), check.global_id)
+    assert values["Verdict"] == "NOT_MEASURED" and values["WithinTolerance"] is False
+    assert values["MatchedVertices"] == 0 and values["PlannedVertices"] == len(check.planned)
+    assert "HausdorffDistance" not in values and "OffsetX" not in values
+    assert values["Tolerance"] == pytest.approx(0.02)
+
+
+def test_hausdorff_is_over_the_matched_vertices_only():
+    from fv_bim.deviation import measure_deviation
+
+    planned = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1.0]])
+    measured = planned[:3] + [0.003, 0.0, 0.0]  # the fourth corner is not seen
+    dev = measure_deviation(
+        measured,
+        planned[:3],
+        tolerance=0.02,
+        registration_rms=0.001,
+        capture_source="scan.npz",
+        checked_at=WHEN,
+        planned_vertices=4,
+        measured_all=np.vstack([measured, [[5.0, 0, 0]]]),  # a stray outline corner
+    )
+    assert dev.hausdorff == pytest.approx(0.003) and dev.verdict == "PASS"
+    assert (dev.matched_vertices, dev.planned_vertices, dev.coverage) == (3, 4, 0.75)

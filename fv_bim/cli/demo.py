@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         rows.append((name, check.deviation, error))
     print(f"{'capture':<26} {'verdict':>7} {'Hausdorff to plan':>18} {'measurement error':>18}")
     for name, deviation, error in rows:
-        verdict = "pass" if deviation.within_tolerance else "FAIL"
+        verdict = {"PASS": "pass", "FAIL": "FAIL", "NOT_MEASURED": "unseen"}[deviation.verdict]
         print(
             f"{name:<26} {verdict:>7} {1000 * deviation.hausdorff:15.1f} mm {1000 * error:15.1f} mm"
         )
