@@ -129,6 +129,11 @@ class OutlineOptions:
     edge_offset : the mean inset, pixels, of boundary pixel centres inside an axis-aligned
         edge (0.5 for a mask that holds the pixels whose centre is inside).
     min_pixels : a smaller region is refused (100).
+    edge_sigmas : the lateral noise of a region's edges is one pixel plus this many plane
+        RMS, seen along the rays and across at the region's depth, in pixels (6.0: the ±3σ
+        band of the growth's depth test); a boundary run within it of a straight line is one
+        edge, so it replaces ``epsilon`` when larger, gaps narrower than it are closed and
+        holes thinner than it are no openings. 0 keeps ``epsilon`` (a mask alone).
 
     Raises :class:`~fv_vision.errors.FvError` naming the first option out of its range.
 
@@ -145,6 +150,7 @@ class OutlineOptions:
     corner_margin: float = 2.0
     edge_offset: float = 0.5
     min_pixels: int = 100
+    edge_sigmas: float = 6.0
 
     def __post_init__(self) -> None:
         limits = {
@@ -156,6 +162,7 @@ class OutlineOptions:
             "corner_margin": (0, math.inf),
             "edge_offset": (0, 1.0),
             "min_pixels": (1, math.inf),
+            "edge_sigmas": (0, 100.0),
         }
         for name, (low, high) in limits.items():
             value = getattr(self, name)
@@ -207,7 +214,10 @@ def extract_outline(
         raise RegionError(
             f"region: the plane normal has length {np.linalg.norm(normal):.6f}; expected 1."
         )
-    outer_px, holes_px = outline_polygons(mask, seed=tuple(region.seed), options=options)
+    tolerance = _lateral_noise(mask, intrinsics, normal, d, float(region.rms), options)
+    outer_px, holes_px = outline_polygons(
+        mask, seed=tuple(region.seed), options=options, tolerance=tolerance
+    )
     return FrameOutline(
         outer=_lift(outer_px, intrinsics, normal, d),
         holes=tuple(_lift(h, intrinsics, normal, d) for h in holes_px),
@@ -226,6 +236,7 @@ def outline_polygons(
     *,
     seed: tuple[int, int] | None = None,
     options: OutlineOptions = OutlineOptions(),
+    tolerance: float | None = None,
 ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
     """The sub-pixel corner loops of a region mask: the 2-D part of :func:`extract_outline`.
 
@@ -233,6 +244,8 @@ def outline_polygons(
     seed : (u, v); the component holding it is outlined (the nearest one when the seed is
         off the mask, the largest when None).
     options : an :class:`OutlineOptions` (the defaults when not given).
+    tolerance : pixels, the lateral noise of the region's edges (see ``edge_sigmas``); the
+        Douglas–Peucker tolerance when larger than ``options.epsilon``.
 
     Returns the outer loop (K, 2) float64 (u, v) and a tuple of hole loops (M, 2); see the
     module docstring for their order. Raises :class:`RegionError` when the mask is not a
@@ -241,10 +254,15 @@ def outline_polygons(
     if not isinstance(options, OutlineOptions):
         raise FvError(f"options is {type(options).__name__}; expected OutlineOptions.")
     image = _validate_mask(mask, seed, options.min_pixels)
-    cleaned, origin = _clean(image, seed, smooth=options.smooth, min_pixels=options.min_pixels)
-    loops = [loop + origin for loop in _trace(cleaned, options.fill_below)]
+    epsilon = max(options.epsilon, 0.0 if tolerance is None else float(tolerance))
+    close = max(options.smooth, int(epsilon // RADIUS_DIV))
+    cleaned, origin = _clean(
+        image, seed, smooth=options.smooth, close=close, min_pixels=options.min_pixels
+    )
+    loops = [loop + origin for loop in _trace(cleaned, options.fill_below, epsilon)]
     corners = dict(
-        epsilon=options.epsilon,
+        epsilon=epsilon,
+        reach=3.0 * options.epsilon,
         min_side=options.min_side,
         min_turn=math.radians(options.min_turn_deg),
         corner_margin=options.corner_margin,
@@ -275,18 +293,20 @@ def _validate_mask(mask: np.ndarray, seed: tuple[int, int] | None, min_pixels: i
     return np.ascontiguousarray(mask).view(np.uint8)
 
 
-def _clean(image: np.ndarray, seed, *, smooth: int, min_pixels: int):
-    """The region cropped to its bounding box (plus a margin), smoothed, one 8-connected
-    component: ((h, w) uint8 0/1, (u0, v0) of the crop)."""
+def _clean(image: np.ndarray, seed, *, smooth: int, close: int, min_pixels: int):
+    """The region cropped to its bounding box (plus a margin), its gaps up to ``2 close + 1``
+    px closed, then opened by ``smooth``, one 8-connected component: ((h, w) uint8 0/1,
+    (u0, v0) of the crop)."""
     x, y, w, h = cv2.boundingRect(image)
-    margin = smooth + 2
+    margin = max(smooth, close) + 2
     u0, v0 = max(x - margin, 0), max(y - margin, 0)
     u1, v1 = min(x + w + margin, image.shape[1]), min(y + h + margin, image.shape[0])
     region = np.ascontiguousarray(image[v0:v1, u0:u1])
-    if smooth > 0:
-        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * smooth + 1, 2 * smooth + 1))
-        region = cv2.morphologyEx(region, cv2.MORPH_OPEN, kernel)
-        region = cv2.morphologyEx(region, cv2.MORPH_CLOSE, kernel)
+    for radius, operation in ((close, cv2.MORPH_CLOSE), (smooth, cv2.MORPH_OPEN)):
+        if radius > 0:
+            size = (2 * radius + 1, 2 * radius + 1)
+            kernel = cv2.getStructuringElement(cv2.MORPH_RECT, size)
+            region = cv2.morphologyEx(region, operation, kernel)
     region = _component(region, None if seed is None else (seed[0] - u0, seed[1] - v0))
     if int(region.sum()) < min_pixels:
         raise RegionError(
@@ -314,7 +334,7 @@ def _component(image: np.ndarray, seed) -> np.ndarray:
     return (labels == keep).astype(np.uint8)
 
 
-def _trace(region: np.ndarray, fill_below: float) -> list[np.ndarray]:
+def _trace(region: np.ndarray, fill_below: float, width: float) -> list[np.ndarray]:
     """Boundary pixel centres of the outer loop, then of each hole: (N, 2) float64 (u, v).
 
     A hole whose loop encloses less than ``fill_below`` px² is a dropout and is left out.
@@ -326,9 +346,37 @@ def _trace(region: np.ndarray, fill_below: float) -> list[np.ndarray]:
     holes = [
         c
         for c, h in zip(contours, hierarchy[0], strict=True)
-        if h[3] >= 0 and cv2.contourArea(c) >= fill_below
+        if h[3] >= 0 and _resolved(c, fill_below, width)
     ]
     return [c[:, 0, :].astype(np.float64) for c in outer[:1] + holes]
+
+
+def _resolved(contour: np.ndarray, fill_below: float, width: float) -> bool:
+    area = cv2.contourArea(contour)
+    return area >= fill_below and 2.0 * area / cv2.arcLength(contour, True) >= width
+
+
+def _lateral_noise(mask, intrinsics, normal, d, rms, options) -> float:
+    """Pixels a straight edge of this region wanders: one pixel plus the depth noise seen across."""
+    v, u = np.nonzero(mask[::4, ::4])
+    rays = intrinsics.rays(4.0 * u, 4.0 * v)
+    along = rays @ normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = -d / along
+    cos = np.abs(along) / np.linalg.norm(rays, axis=1)
+    ok = np.isfinite(z) & (z > 0)
+    if not ok.any() or not math.isfinite(rms):
+        return 0.0
+    focal = 0.5 * (intrinsics.fx + intrinsics.fy)
+    noise_px = rms * focal / (z[ok] * np.maximum(cos[ok], 0.1))
+    return 1.0 + options.edge_sigmas * float(np.median(noise_px))
+
+
+# Gaps up to half the tolerance wide are closed: a closing of radius tolerance / 4. Wider
+# closings (tolerance / 2) also rounded a frame's inner corners at 3 m (the simulated square's
+# Hausdorff rose from 4.6 to 6.3 mm) for no fewer corners on the real frames.
+RADIUS_DIV = 4.0
+SHORT_K = 8.0
 
 
 def _loop_corners(
@@ -336,6 +384,7 @@ def _loop_corners(
     *,
     hole: bool,
     epsilon: float,
+    reach: float,
     min_side: float,
     min_turn: float,
     corner_margin: float,
@@ -367,7 +416,7 @@ def _loop_corners(
     # can put it, and no farther than a small share of its shorter side.
     coarse = points[corners]
     chord = np.hypot(*(_next(coarse) - coarse).T)
-    reach = np.minimum(3.0 * epsilon, 0.3 * np.minimum(chord, _previous(chord)))
+    reach = np.minimum(reach, 0.3 * np.minimum(chord, _previous(chord)))
     result = np.array(
         [
             _intersect(edges[i - 1], edges[i], coarse[i], reach=float(reach[i]))
@@ -539,7 +588,7 @@ def _merge_artefact(
     n, k = len(points), len(idx)
     p = points[idx]
     length = np.hypot(*(_next(p) - p).T)
-    short = length <= 8.0 * epsilon
+    short = length <= SHORT_K * epsilon
     if short.all() or not short.any():
         return None
     start = int(np.argmin(short))

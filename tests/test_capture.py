@@ -332,7 +332,7 @@ def test_png_folder_problems(tmp_path):
     _bad(bare, "intrinsics.json")
     mixed = _png_folder(tmp_path / "mixed", sizes=((24, 32), (24, 32), (12, 16)))
     _bad(mixed, "one size")
-    eight = _png_folder(tmp_path / "eight")
+    eight = _png_folder(tmp_path / "eight", sizes=())  # an 8-bit PNG and no depth
     cv2.imwrite(str(eight / "depth_1.png"), np.zeros((24, 32, 3), np.uint8))
     _bad(eight, "16-bit")
     no_scale = _png_folder(tmp_path / "no_scale", meta={"fx": 30, "fy": 30, "ppx": 16, "ppy": 12})

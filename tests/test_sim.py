@@ -456,7 +456,7 @@ def test_result_is_a_d455_capture_with_its_truth():
         ),
         (
             {"intrinsics": sim.d455_intrinsics(4096, 4096), "frames": 300},
-            r"^frames is 300 of 4096 x 4096 pixels; expected at most 276,480,000 depth values",
+            r"^frames is 300 of 4096 x 4096 pixels; expected at most 307,200,000 depth values",
         ),
     ],
 )

@@ -1,15 +1,22 @@
-"""Captures as a folder of 16-bit depth PNGs with an ``intrinsics.json``."""
+"""Captures as a folder of 16-bit depth PNGs with an ``intrinsics.json``.
+
+The depth frames are the folder's 16-bit single-channel PNGs. An 8-bit PNG of their size
+(RGB, RGBA or grey) is the colour aligned to depth when it is the only one, as RealSense
+exports and datasets keep a colour image beside the depth for a person to pick seeds on;
+any other PNG is left out with one :class:`~fv_vision.errors.FvWarning` naming it.
+"""
 
 from __future__ import annotations
 
 import json
 import re
+import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from ..errors import CaptureError
+from ..errors import CaptureError, FvWarning
 from ._capture import INTRINSICS_JSON, Capture, make_intrinsics
 
 
@@ -18,14 +25,22 @@ def load_png_folder(folder: Path, limit: int | None) -> Capture:
     pngs = sorted((p for p in folder.iterdir() if p.suffix.lower() == ".png"), key=_natural_key)
     if not pngs:
         raise CaptureError(f"{folder}: the folder has no .png files; expected 16-bit depth PNGs.")
-    frames = [_read_depth_png(png) for png in pngs[:limit]]
-    first = frames[0].shape
-    for png, frame in zip(pngs, frames, strict=False):
+    images = [(png, _read_png(png)) for png in pngs]
+    depth = [(png, image) for png, image in images if _is_depth(image)]
+    if not depth:
+        raise CaptureError(
+            f"{folder}: none of its PNGs ({_kinds(images)}) is a 16-bit single-channel depth "
+            "PNG; expected at least one."
+        )
+    first_png, first = depth[0][0], depth[0][1].shape
+    for png, frame in depth:
         if frame.shape != first:
             raise CaptureError(
-                f"{png}: the image is {frame.shape[1]}x{frame.shape[0]} but {pngs[0].name} is "
+                f"{png}: the image is {frame.shape[1]}x{frame.shape[0]} but {first_png.name} is "
                 f"{first[1]}x{first[0]}; expected depth PNGs of one size."
             )
+    color = _aligned_color(folder, [(p, i) for p, i in images if not _is_depth(i)], first)
+    frames = [image for _, image in depth[:limit]]
     height, width = first
     declared = (meta.get("width", width), meta.get("height", height))
     if declared != (width, height):
@@ -43,9 +58,53 @@ def load_png_folder(folder: Path, limit: int | None) -> Capture:
         depth=np.stack(frames),
         depth_scale=meta["depth_scale"],
         intrinsics=cam,
+        color=color,
         device=meta.get("device"),
         source=str(folder),
     )
+
+
+def _is_depth(image: np.ndarray) -> bool:
+    return image.dtype == np.uint16 and image.ndim == 2
+
+
+def _is_color(image: np.ndarray, shape: tuple[int, int]) -> bool:
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    return image.dtype == np.uint8 and channels in (1, 3, 4) and image.shape[:2] == shape
+
+
+def _aligned_color(folder: Path, others: list, shape: tuple[int, int]) -> np.ndarray | None:
+    """The one 8-bit PNG of the depth size as (H, W, 3) uint8 RGB, warning of the rest."""
+    colors = [(png, image) for png, image in others if _is_color(image, shape)]
+    color = None
+    if len(colors) == 1:
+        png, image = colors[0]
+        others = [(p, i) for p, i in others if p != png]
+        if image.ndim == 2:
+            color = np.ascontiguousarray(np.repeat(image[:, :, None], 3, axis=2))
+        else:
+            color = np.ascontiguousarray(image[:, :, 2::-1])  # OpenCV reads BGR(A)
+    if others:
+        warnings.warn(
+            f"{folder}: {_kinds(others)} left out; expected 16-bit single-channel depth PNGs "
+            "and at most one 8-bit colour PNG of their size.",
+            FvWarning,
+            stacklevel=4,
+        )
+    return color
+
+
+def _kinds(images: list) -> str:
+    """'a.png (8-bit, 3 channels), b.png (...)' for messages."""
+    parts = []
+    for png, image in images:
+        channels = 1 if image.ndim == 2 else image.shape[2]
+        bits = image.dtype.itemsize * 8
+        plural = "" if channels == 1 else "s"
+        parts.append(
+            f"{png.name} ({bits}-bit, {channels} channel{plural}, {image.shape[1]}x{image.shape[0]})"
+        )
+    return ", ".join(parts)
 
 
 def _read_intrinsics_json(path: Path) -> dict:
@@ -85,15 +144,8 @@ def _natural_key(path: Path) -> list:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
 
 
-def _read_depth_png(path: Path) -> np.ndarray:
+def _read_png(path: Path) -> np.ndarray:
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise CaptureError(f"{path}: cannot be read as a PNG image; expected a 16-bit depth PNG.")
-    if image.dtype != np.uint16 or image.ndim != 2:
-        channels = 1 if image.ndim == 2 else image.shape[2]
-        bits = image.dtype.itemsize * 8
-        raise CaptureError(
-            f"{path}: the image is {bits}-bit with {channels} channel(s); expected a 16-bit "
-            "single-channel depth PNG."
-        )
     return image
