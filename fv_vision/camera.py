@@ -1,4 +1,4 @@
-"""The depth camera model: pinhole intrinsics, distortion, and the stereo noise of a D4xx.
+"""The depth camera model: pinhole intrinsics, distortion, and the depth noise of known sensors.
 
 Every part of FrameVision that turns pixels into metres or back goes through
 :class:`Intrinsics`, so the camera frame is defined once (librealsense's: x right, y down,
@@ -25,7 +25,23 @@ import numpy as np
 
 from .errors import CaptureError
 
-__all__ = ["Intrinsics", "StereoSensor", "D405", "D415", "D435", "D455", "sensor_for_device"]
+__all__ = [
+    "Intrinsics",
+    "StereoSensor",
+    "NoiseLaw",
+    "NoiseModel",
+    "D405",
+    "D415",
+    "D435",
+    "D455",
+    "L515",
+    "AZURE_KINECT",
+    "KINECT_V1",
+    "KNOWN_SENSORS",
+    "sensor_named",
+    "known_sensor_for_device",
+    "sensor_for_device",
+]
 
 DISTORTION_MODELS = ("none", "brown_conrady", "inverse_brown_conrady", "modified_brown_conrady")
 
@@ -147,7 +163,7 @@ def _undistort(xd: np.ndarray, yd: np.ndarray, c: tuple) -> tuple[np.ndarray, np
 
 @dataclasses.dataclass(frozen=True)
 class StereoSensor:
-    """The stereo parameters that set a D4xx's depth noise.
+    """The stereo parameters that set a stereo (or structured-light) camera's depth noise.
 
     RMS depth error at depth z is ``z² · subpixel / (fx · baseline)`` (Intel's D4xx tuning
     guide): ``baseline`` in metres, ``subpixel`` the RMS disparity error in pixels.
@@ -162,20 +178,127 @@ class StereoSensor:
         return np.asarray(z, np.float64) ** 2 * self.subpixel / (fx * self.baseline)
 
 
+@dataclasses.dataclass(frozen=True)
+class NoiseLaw:
+    """A depth noise law ``sigma(z) = at_1m · z**power`` metres, for cameras that are not D4xx.
+
+    ``power`` is 0 (constant), 1 or 2. Time-of-flight noise does not depend on the focal
+    length; a z² law is a disparity error, so with ``fx_ref`` (the focal length, pixels, it
+    was measured at) it scales as ``fx_ref / fx`` for another focal length, like a
+    :class:`StereoSensor`.
+
+    >>> law = NoiseLaw("measured", at_1m=0.002, power=2, fx_ref=400.0)
+    >>> round(1000 * float(law.depth_rms(2.0, 400.0)), 3), round(1000 * float(law.depth_rms(2.0, 800.0)), 3)
+    (8.0, 4.0)
+    """
+
+    name: str
+    at_1m: float
+    power: int = 2
+    fx_ref: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.power not in (0, 1, 2):
+            raise CaptureError(
+                f"noise law {self.name!r}: power is {self.power}; expected 0, 1 or 2."
+            )
+        if not (np.isfinite(self.at_1m) and self.at_1m > 0):
+            raise CaptureError(
+                f"noise law {self.name!r}: sigma at 1 m is {self.at_1m}; expected metres > 0."
+            )
+
+    def depth_rms(self, z: np.ndarray | float, fx: float) -> np.ndarray | float:
+        """RMS depth noise, metres, at depth ``z`` (metres) for a focal length ``fx`` (pixels)."""
+        sigma = self.at_1m * np.asarray(z, np.float64) ** self.power
+        if self.power == 2 and self.fx_ref is not None:
+            sigma = sigma * (self.fx_ref / fx)
+        return sigma
+
+
+#: What has a ``depth_rms(z, fx)`` and a ``name``: every noise model the filters and the
+#: plane growth accept.
+NoiseModel = StereoSensor | NoiseLaw
+
+# Intel RealSense D400 Series datasheet (doc. 337029): stereo baselines 18 mm (D405), 55 mm
+# (D415), 50 mm (D435/D435i), 95 mm (D455). Subpixel 0.08 px RMS: Intel's "Tuning depth
+# cameras for best performance" (depth RMS error = z² · subpixel / (fx · baseline)).
 D405 = StereoSensor("D405", baseline=0.018)
 D415 = StereoSensor("D415", baseline=0.055)
 D435 = StereoSensor("D435", baseline=0.050)
 D455 = StereoSensor("D455", baseline=0.095)
+# Intel RealSense LiDAR Camera L515 datasheet: depth precision (1 sigma) about 2.5 mm at 1 m,
+# growing to about 15.5 mm at 9 m: closer to linear than quadratic (time of flight).
+L515 = NoiseLaw("L515", at_1m=0.0025, power=1)
+# Microsoft, Azure Kinect DK hardware specification, depth camera: random error std <= 17 mm
+# (systematic error < 11 mm + 0.1 % of distance). AMCW time of flight: noise about constant
+# over the range; the figure is the specification's bound, so it is pessimistic.
+AZURE_KINECT = NoiseLaw("Azure Kinect", at_1m=0.017, power=0)
+# Khoshelham & Elberink 2012, "Accuracy and resolution of Kinect depth data for indoor mapping
+# applications", Sensors 12(2): structured light triangulating over a 75 mm baseline; the
+# random error grows with z² and reaches about 4 cm at 5 m, which at fx = 580 px is a
+# disparity error of 0.04 · 580 · 0.075 / 25 = 0.07 px.
+KINECT_V1 = StereoSensor("Kinect v1", baseline=0.075, subpixel=0.07)
+
+#: The known sensors by the name ``--sensor`` takes (case-insensitive), aliases included.
+KNOWN_SENSORS: dict[str, NoiseModel] = {
+    "D405": D405,
+    "D415": D415,
+    "D435": D435,
+    "D435i": D435,
+    "D455": D455,
+    "L515": L515,
+    "Azure Kinect": AZURE_KINECT,
+    "Kinect v1": KINECT_V1,
+}
+
+# Device names as cameras report them, most specific first ("Kinect" alone is the v1).
+_DEVICE_PATTERNS: tuple[tuple[str, NoiseModel], ...] = (
+    ("D405", D405),
+    ("D415", D415),
+    ("D435", D435),
+    ("D455", D455),
+    ("L515", L515),
+    ("AZURE KINECT", AZURE_KINECT),
+    ("KINECT V1", KINECT_V1),
+    ("XBOX 360", KINECT_V1),
+)
 
 
-def sensor_for_device(name: str | None) -> StereoSensor:
-    """The stereo model for a RealSense device name; the D455 (the paper's camera) if unknown.
+def sensor_named(name: str) -> NoiseModel:
+    """The known sensor called ``name`` (as ``--sensor`` takes it, case-insensitive).
+
+    >>> sensor_named("d435i").name
+    'D435'
+    >>> sensor_named("D999")
+    Traceback (most recent call last):
+    ...
+    fv_vision.errors.CaptureError: unknown sensor 'D999'; expected one of D405, D415, D435, D435i, D455, L515, Azure Kinect, Kinect v1.
+    """
+    for key, sensor in KNOWN_SENSORS.items():
+        if key.casefold() == str(name).strip().casefold():
+            return sensor
+    raise CaptureError(f"unknown sensor {name!r}; expected one of {', '.join(KNOWN_SENSORS)}.")
+
+
+def known_sensor_for_device(name: str | None) -> NoiseModel | None:
+    """The model of a camera from the device name it reports, or None when not known.
+
+    >>> known_sensor_for_device("Intel RealSense D435I").name, known_sensor_for_device("Kinect")
+    ('D435', None)
+    """
+    text = (name or "").upper()
+    for pattern, sensor in _DEVICE_PATTERNS:
+        if pattern in text:
+            return sensor
+    return None
+
+
+def sensor_for_device(name: str | None) -> NoiseModel:
+    """The noise model for a device name; the D455 (the paper's camera) if unknown.
+
+    :func:`fv_vision.noise.noise_model` measures the noise instead of assuming a D455.
 
     >>> sensor_for_device("Intel RealSense D435I").name
     'D435'
     """
-    text = (name or "").upper()
-    for sensor in (D405, D415, D435, D455):
-        if sensor.name in text:
-            return sensor
-    return D455
+    return known_sensor_for_device(name) or D455

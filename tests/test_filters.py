@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import warnings
+
+import cv2
 import numpy as np
 import pytest
+from conftest import shared_data
 
 from fv_vision import sim
 from fv_vision.camera import D435, D455, Intrinsics
-from fv_vision.errors import CaptureError, FvError
+from fv_vision.capture import Capture
+from fv_vision.errors import CaptureError, FvError, FvWarning
 from fv_vision.filters import default_fx, filter_capture, spatial_filter, temporal_filter
 from fv_vision.plane import fit_plane
 
@@ -60,7 +67,7 @@ def test_temporal_filter_drops_flying_samples():
     frames = noisy_frames(truth, 30)
     frames[::5, 5:10, 5:10] = 2500  # every fifth frame jumps to the background
     frames[1::7, 12:15, :] = 600  # and some to in between
-    depth = temporal_filter(frames, 0.001, fx=CAM.fx)
+    depth = temporal_filter(frames, 0.001, fx=CAM.fx, one_view=False)
     # One frame's sigma is 3.9 mm here; a mean of the 24+ samples left is within 1 mm.
     assert np.isfinite(depth).all()
     assert np.abs(depth - truth).max() < 4e-3 and np.abs(np.mean(depth - truth)) < 0.3e-3
@@ -205,6 +212,116 @@ def test_temporal_window_follows_the_sensor_noise():
     truth = np.full((12, 16), 2.0)
     frames = noisy_frames(truth, 30, fx=CAM.fx)
     frames[::3] = np.uint16(2000 + 60)  # a third of the frames 60 mm away
-    d455 = temporal_filter(frames, 0.001, sensor=D455, fx=CAM.fx)
-    d435 = temporal_filter(frames, 0.001, sensor=D435, fx=CAM.fx)
+    d455 = temporal_filter(frames, 0.001, sensor=D455, fx=CAM.fx, one_view=False)
+    d435 = temporal_filter(frames, 0.001, sensor=D435, fx=CAM.fx, one_view=False)
     assert np.nanmean(d435) > np.nanmean(d455) + 5e-3
+
+
+# --- one view --------------------------------------------------------------------------------
+
+SMALL = sim.d455_intrinsics(424, 240)
+
+
+def simulated(distance: float = 1.5, x: float = 0.0, frames: int = 30, seed: int = 0):
+    pose = sim.pose_facing(distance)
+    pose[0, 3] += x
+    return sim.simulate_capture(
+        sim.paper_frame("square"), pose, frames=frames, intrinsics=SMALL, seed=seed
+    ).capture
+
+
+def with_frames(capture, depth: np.ndarray):
+    return dataclasses.replace(capture, depth=depth, source="scan.npz")
+
+
+def test_a_stationary_capture_passes_silently():
+    capture = simulated()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        filter_capture(capture)
+
+
+def test_the_two_frames_of_the_real_d435_recording_pass(d435_bag):
+    from fv_vision.capture import load_capture
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        filter_capture(load_capture(d435_bag))
+
+
+def test_frames_of_a_moved_camera_are_left_out_with_a_warning():
+    still, moved = simulated(1.0), simulated(1.0, x=0.2, seed=1)
+    depth = still.depth.copy()
+    depth[5:10] = moved.depth[5:10]
+    with pytest.warns(
+        FvWarning, match=r"scan.npz: frames 5-9 disagree with the others .* left out"
+    ):
+        mixed = filter_capture(with_frames(still, depth))
+    clean = filter_capture(still)
+    both = np.isfinite(mixed) & np.isfinite(clean)
+    assert np.mean(np.abs(mixed[both] - clean[both]) > 5e-3) < 0.01
+
+
+def test_a_capture_that_is_half_another_view_is_refused():
+    still, moved = simulated(1.0), simulated(1.0, x=0.2, seed=1)
+    depth = still.depth.copy()
+    depth[15:] = moved.depth[15:]
+    with pytest.raises(
+        CaptureError,
+        match=r"^scan.npz: frames .* disagree with .* of the image "
+        r"\(beyond 3 sigma of the noise\); expected one stationary view.$",
+    ):
+        filter_capture(with_frames(still, depth))
+
+
+def test_someone_walking_through_a_few_frames_is_left_out():
+    still = simulated()
+    depth = still.depth.copy()
+    for index, frame in enumerate(range(12, 15)):
+        left = 80 + 60 * index  # a person 0.8 m from the camera, walking right
+        depth[frame, 20:240, left : left + 110] = 800
+    with pytest.warns(FvWarning, match=r"frames 12-14 disagree"):
+        result = filter_capture(with_frames(still, depth))
+    assert np.nanmin(result) > 1.0
+
+
+def test_frames_from_different_viewpoints_are_refused():
+    frames, cam = [], None
+    for folder in ("f1", "f4", "f7", "f9"):
+        base = shared_data(f"depth/realsense_d4xx_box_floor/{folder}")
+        meta = json.loads((base / "intrinsics.json").read_text())
+        frames.append(cv2.imread(str(base / "000000.png"), cv2.IMREAD_UNCHANGED))
+        cam = cam or Intrinsics(
+            meta["width"], meta["height"], meta["fx"], meta["fy"], meta["ppx"], meta["ppy"]
+        )
+    capture = Capture(np.stack(frames), meta["depth_scale"], cam, source="box-floor")
+    with pytest.raises(CaptureError, match=r"^box-floor: frames [\d, -]+ disagree with frames? \d"):
+        filter_capture(capture)
+
+
+def test_the_one_view_check_can_be_switched_off():
+    still, moved = simulated(1.0), simulated(1.0, x=0.2, seed=1)
+    depth = still.depth.copy()
+    depth[15:] = moved.depth[15:]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        filter_capture(with_frames(still, depth), one_view=False)
+
+
+def test_the_median_network_matches_a_sort():
+    rng = np.random.default_rng(2)
+    for frames in (1, 2, 3, 7, 30, 33):
+        stack = rng.integers(0, 4, (frames, 5, 300)).astype(np.uint16) * rng.integers(
+            900, 1100, (frames, 5, 300)
+        ).astype(np.uint16)
+        got = temporal_filter(stack, 0.001, fx=CAM.fx, one_view=False, persistence=0.01)
+        valid = np.where(stack == 0, np.nan, stack.astype(float))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # pixels with no data at all
+            centre = np.nanquantile(valid, 0.5, axis=0, method="lower")
+        has = np.isfinite(centre)
+        assert np.array_equal(np.isfinite(got), has)
+        window = np.maximum(3 * D455.depth_rms(centre * 0.001, CAM.fx) / 0.001, 1.0)
+        inside = np.abs(valid - centre) <= np.floor(window)
+        expected = np.nansum(np.where(inside, valid, 0), axis=0) / np.maximum(inside.sum(0), 1)
+        assert np.allclose(got[has], expected[has] * 0.001, rtol=0, atol=1e-9)

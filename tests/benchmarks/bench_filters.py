@@ -14,8 +14,10 @@ part, quantisation, dropouts, flying pixels at edges):
 Variants: one raw frame; our temporal filter; our temporal then our spatial filter; our
 temporal then librealsense's ``rs.spatial_filter`` (defaults) on a software-device frame;
 librealsense's ``rs.temporal_filter`` then ``rs.spatial_filter`` over the 30 frames. Then the
-median times of temporal_filter (30 x 848 x 480), spatial_filter and grow_plane on this
-machine (wall and CPU time: the machine is shared). Prints a table and writes
+median times of temporal_filter, spatial_filter and filter_capture at 848 x 480 and
+1280 x 720 (30 frames; with and without the one-view check), of ``np.median`` over the same
+stack (a peer to compare machines and loads by), of the noise estimate and of grow_plane
+(wall and CPU time: the machine is shared; OpenCV's threads do not count in the CPU time). Prints a table and writes
 ``tests/benchmarks/results/filters.json``.
 
 Run: ``python tests/benchmarks/bench_filters.py`` (about a minute on two cores).
@@ -23,6 +25,7 @@ Run: ``python tests/benchmarks/bench_filters.py`` (about a minute on two cores).
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 import warnings
@@ -34,7 +37,8 @@ from scipy import ndimage
 from fv_vision import sim
 from fv_vision.camera import D455
 from fv_vision.errors import FvWarning
-from fv_vision.filters import spatial_filter, temporal_filter
+from fv_vision.filters import filter_capture, spatial_filter, temporal_filter
+from fv_vision.noise import noise_model
 from fv_vision.output import write_json
 from fv_vision.plane import fit_plane, grow_plane
 
@@ -183,7 +187,7 @@ def timings(repeats: int = 7) -> dict:
     top_middle = shot.truth_outer[2:4].mean(axis=0) + shot.pose[:3, :3] @ [0, -0.0445, 0]
     seed = tuple(int(round(c)) for c in cam.project(top_middle))
 
-    def median_ms(call) -> dict:
+    def median_ms(call, repeats: int = repeats) -> dict:
         # Wall time, and this thread's CPU time (less hurt by other jobs on a shared machine).
         wall, cpu = [], []
         for _ in range(repeats):
@@ -196,14 +200,39 @@ def timings(repeats: int = 7) -> dict:
             "cpu": round(1000 * statistics.median(cpu), 1),
         }
 
+    big = sim.simulate_capture(
+        sim.paper_frame("square"),
+        sim.pose_facing(1.0),
+        frames=30,
+        seed=3,
+        intrinsics=sim.d455_intrinsics(1280, 720),
+    ).capture
+    big_temporal = temporal_filter(big.depth, big.depth_scale, fx=big.intrinsics.fx)
+    unnamed = dataclasses.replace(capture, device=None)
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FvWarning)
         return {
             "temporal_filter_30x848x480": median_ms(
                 lambda: temporal_filter(capture.depth, capture.depth_scale, fx=cam.fx)
             ),
+            "temporal_filter_30x848x480_no_one_view_check": median_ms(
+                lambda: temporal_filter(
+                    capture.depth, capture.depth_scale, fx=cam.fx, one_view=False
+                )
+            ),
             "spatial_filter_848x480": median_ms(lambda: spatial_filter(temporal, cam)),
+            "filter_capture_30x848x480": median_ms(lambda: filter_capture(capture)),
             "np_median_30x848x480": median_ms(lambda: np.median(capture.depth, axis=0)),
+            "temporal_filter_30x1280x720": median_ms(
+                lambda: temporal_filter(big.depth, big.depth_scale, fx=big.intrinsics.fx)
+            ),
+            "spatial_filter_1280x720": median_ms(
+                lambda: spatial_filter(big_temporal, big.intrinsics)
+            ),
+            "filter_capture_30x1280x720": median_ms(lambda: filter_capture(big)),
+            "np_median_30x1280x720": median_ms(lambda: np.median(big.depth, axis=0), 3),
+            "noise_model_estimate_30x848x480": median_ms(lambda: noise_model(unnamed)),
             "grow_plane_square_1m": median_ms(lambda: grow_plane(depth, cam, seed)),
         }
 
