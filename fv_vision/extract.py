@@ -48,16 +48,19 @@ def extract_frame(
     seed: tuple[int, int],
     *,
     depth: np.ndarray | None = None,
+    strict: bool = False,
 ) -> Extraction:
     """Measure the planar face of a frame that contains ``seed`` = (u, v), pixels.
 
     ``depth`` is an already filtered image of ``capture`` ((H, W) float64 metres, NaN = no
     data); pass it when several seeds are measured in one capture so the frames are filtered
-    once.
+    once. ``strict``: a region that is not one plane (two planes, a curve) is a
+    :class:`~fv_vision.errors.RegionError` instead of a warning, as in
+    :func:`~fv_vision.plane.grow_plane`.
     """
     if depth is None:
         depth = filter_capture(capture)
     sensor = sensor_for_device(capture.device)
-    region = grow_plane(depth, capture.intrinsics, seed, sensor=sensor)
+    region = grow_plane(depth, capture.intrinsics, seed, sensor=sensor, strict=strict)
     outline = extract_outline(region, capture.intrinsics)
     return Extraction(depth=depth, region=region, outline=outline)

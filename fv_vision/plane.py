@@ -20,8 +20,14 @@ normals are smoothed over a small window, so isolated bad pixels do not stop the
 Pixels at the region's edges whose normals are smeared by that window are given back when
 their depth lies on the plane.
 
+A seed on an edge, a strip beside an occlusion shadow or a pixel without depth moves to the
+surface that holds a good share of the pixels around it, and says so. The grown region is
+then checked to be one plane (:func:`planarity`): a region over a crease, a step or a curved
+thing is named with its figure, as a warning or, with ``strict=True``, a refusal.
+
 For speed, a coarse pass on every third pixel with the depth test alone fits the plane to
-the whole face and bounds the region; normals and the full-size passes are computed inside
+the whole face and bounds the region (it also shows how thin the boards are, which sets the
+normal window); normals and the full-size passes are computed inside
 that box only (over the whole image if the region reaches the box's side). See
 ``docs/filters.md`` for the steps and their measurements.
 
@@ -54,7 +60,7 @@ from .camera import D455, Intrinsics, StereoSensor
 from .errors import FvWarning, RegionError, SeedError
 from .filters import MAD_TO_SIGMA, _check_image
 
-__all__ = ["PlaneRegion", "grow_plane", "fit_plane"]
+__all__ = ["PlaneRegion", "grow_plane", "fit_plane", "planarity"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -66,11 +72,14 @@ class PlaneRegion:
     normal : (3,) float64 unit, camera frame, pointing towards the camera (normal[2] < 0).
     d : metres; the plane is ``normal . p + d = 0``, so d > 0 for a plane in front.
     rms : metres, RMS orthogonal distance of the region's points to the plane.
-    seed : (u, v) pixel actually used (after snapping onto depth).
+    seed : (u, v) pixel actually used: the requested one, or the nearest pixel of the
+        surface most pixels around it belong to (see :func:`grow_plane`).
     pixels : mask.sum().
     touches_border : the region comes within ``gap`` pixels of the image border, so the
         surface may go on beyond it and its outline may be cut.
     noise : the noise scale the thresholds used, a multiple of the sensor's one-frame sigma.
+    requested_seed : (u, v) pixel given to :func:`grow_plane`; differs from ``seed`` when the
+        seed moved.
     """
 
     mask: np.ndarray
@@ -81,6 +90,11 @@ class PlaneRegion:
     pixels: int
     touches_border: bool
     noise: float = 1.0
+    requested_seed: tuple[int, int] | None = None
+
+    @property
+    def seed_moved(self) -> bool:
+        return self.requested_seed is not None and tuple(self.requested_seed) != self.seed
 
 
 def grow_plane(
@@ -96,13 +110,18 @@ def grow_plane(
     snap: int = 5,
     normal_radius: int = 2,
     max_iterations: int = 12,
+    strict: bool = False,
 ) -> PlaneRegion:
     """The plane region that holds ``seed``, grown over a filtered depth image.
 
     depth : (H, W) float64, metres, NaN where no data (the size of ``intrinsics``). Not modified.
-    seed : (u, v) pixel = (column, row). A seed without depth moves to the nearest pixel with
-        depth within ``snap`` pixels; :class:`~fv_vision.errors.SeedError` if there is none or
-        the seed is outside the image.
+    seed : (u, v) pixel = (column, row). The pixels with depth within ``snap`` pixels of it
+        are cut into surfaces at depth jumps (and the pixels beside a jump dropped); a seed
+        that is not on the largest of them (it has no depth, or it is on an edge, a thin strip
+        or beside an occlusion shadow) moves to that surface's nearest pixel, with a warning,
+        so that seeds a few pixels apart grow the same region.
+        :class:`~fv_vision.errors.SeedError` if there is no depth near it or the seed is
+        outside the image.
     sensor : sets sigma(z) = ``sensor.depth_rms(z, intrinsics.fx)``, metres.
     k : a pixel is on the plane when its depth is within ``k * noise * sigma(z)`` of the
         plane's along its ray ...
@@ -113,22 +132,33 @@ def grow_plane(
     gap : holes (no depth) up to ``2 gap`` pixels wide do not split the region.
     max_iterations : refits at most; growth stops earlier when the region settles (changes
         by 0.5 % or less).
+    strict : a region that is not one plane (see below) is a
+        :class:`~fv_vision.errors.RegionError` instead of a warning.
 
-    Warns :class:`~fv_vision.errors.FvWarning` when the region touches the image border.
+    Warns :class:`~fv_vision.errors.FvWarning` when the region touches the image border, and
+    when it is not one plane: its residuals about the plane split into two planes (a region
+    straddling a crease, a step) or follow a curve (a cable, a mug), by more than the noise
+    allows (see :func:`planarity`).
     Raises :class:`~fv_vision.errors.RegionError` when no plane can be fitted at the seed.
     """
     z = _check_image(depth, intrinsics)
     _check_options(k, max_angle_deg, noise, gap, snap, normal_radius, max_iterations)
-    seed = _snap_seed(z, seed, snap)
-    options = dict(
-        k=k, max_angle_deg=max_angle_deg, noise=noise, gap=gap, max_iterations=max_iterations
-    )
-    region = _grow_at_radius(z, intrinsics, seed, sensor, normal_radius, **options)
-    # A normal window as wide as the boards smears every normal on them (a 38 mm stud is
-    # 7 px wide at 2.2 m): grow again with smaller windows until two windows fit across.
-    while normal_radius > 1 and _thickness(region.mask) < 2 * (4 * normal_radius + 1):
-        normal_radius -= 1
-        region = _grow_at_radius(z, intrinsics, seed, sensor, normal_radius, **options)
+    requested = _check_seed(z, seed)
+    seed = _place_seed(z, requested, snap)
+    image = _DepthView.whole(z, intrinsics, sensor, normal_radius)
+    try:
+        start = _start(image, seed, k, noise, gap, max_iterations)
+        region = _grow_first(
+            image, seed, start, normal_radius, k, max_angle_deg, noise, gap, max_iterations
+        )
+    except RegionError as error:
+        if seed == requested:
+            raise
+        raise RegionError(
+            f"{error} (seed {requested[0]},{requested[1]} was moved to {seed[0]},{seed[1]}.)"
+        ) from None
+    region = dataclasses.replace(region, requested_seed=requested)
+    _judge_planarity(z, intrinsics, region, sensor, strict)
     if region.touches_border:
         warnings.warn(
             f"seed ({seed[0]}, {seed[1]}): the plane region reaches the image border; its "
@@ -136,6 +166,53 @@ def grow_plane(
             FvWarning,
             stacklevel=2,
         )
+    return region
+
+
+def _place_seed(z: np.ndarray, requested: tuple[int, int], snap: int) -> tuple[int, int]:
+    """:func:`_snap_seed`, with a warning naming both pixels when the seed moves."""
+    seed = _snap_seed(z, requested, snap)
+    if seed != requested:
+        reason = "has no depth" if np.isnan(z[requested[1], requested[0]]) else "is on a depth edge"
+        warnings.warn(
+            f"seed {requested[0]},{requested[1]} {reason}; grown from {seed[0]},{seed[1]} "
+            "instead, on the surface most pixels around it belong to.",
+            FvWarning,
+            stacklevel=3,
+        )
+    return seed
+
+
+def _judge_planarity(z, intrinsics, region: PlaneRegion, sensor, strict: bool) -> None:
+    """Warn, or refuse when ``strict``, when the region is not one plane."""
+    problem = planarity(z, intrinsics, region, sensor=sensor)
+    if problem is None:
+        return
+    u, v = region.seed
+    message = f"seed ({u}, {v}): the region is not one plane: {problem}."
+    if strict:
+        raise RegionError(message + " Pick a seed inside one flat surface.")
+    warnings.warn(message, FvWarning, stacklevel=3)
+
+
+def _grow_first(image, seed, start, normal_radius, k, max_angle_deg, noise, gap, max_iterations):
+    """The region grown with the widest normal window that fits across its boards."""
+    options = dict(k=k, max_angle_deg=max_angle_deg, adapt=noise is None, gap=gap)
+    # A normal window as wide as the boards smears every normal on them (a 38 mm stud is
+    # 7 px wide at 2.2 m): two windows must fit across. The coarse region already shows the
+    # boards' width (a little wider than the grown region's), so clearly thin boards start
+    # with a smaller window, sparing a full-size growth.
+    coarse_width = _thickness(start.coarse) * start.factor if start.coarse.any() else math.inf
+    while normal_radius > 1 and coarse_width < _CLEARLY_THIN * 2 * (4 * normal_radius + 1):
+        normal_radius -= 1
+    image = dataclasses.replace(image, radius=normal_radius)
+    region = _grow_at_radius(image, seed, start, max_iterations=max_iterations, **options)
+    # The grown region decides: grow again with smaller windows until two fit across.
+    # The seed's plane and the coarse pass do not depend on the window; they are kept.
+    while normal_radius > 1 and _thickness(region.mask) < 2 * (4 * normal_radius + 1):
+        normal_radius -= 1
+        image = dataclasses.replace(image, radius=normal_radius)
+        region = _grow_at_radius(image, seed, start, max_iterations=max_iterations, **options)
     return region
 
 
@@ -154,38 +231,69 @@ def _thickness(mask: np.ndarray) -> float:
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
+# Boards whose coarse region is narrower than this share of two normal windows are thin for
+# that window without growing it: on the bench scenes the coarse width is 0-20 % above the
+# grown one, so 0.8 leaves the borderline cases to the grown region.
+_CLEARLY_THIN = 0.8
 
-def _grow_at_radius(
-    z, intrinsics, seed, sensor, normal_radius, *, k, max_angle_deg, noise, gap, max_iterations
-) -> PlaneRegion:
-    """One growth with normals from windows of ``4 normal_radius + 1`` pixels."""
-    image = _DepthView.whole(z, intrinsics, sensor, normal_radius)
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Start:
+    """What the growth starts from, whatever the normal window: the coarse pass's result."""
+
+    coarse: np.ndarray  # (h, w) bool on the coarse grid
+    factor: int  # image pixels from one coarse pixel to the next
+    normal: np.ndarray
+    offset: float
+    scale: float  # the noise scale, one-frame sigmas
+
+
+def _start(
+    image: _DepthView, seed: tuple[int, int], k: float, noise: float | None, gap: int, iterations
+) -> _Start:
+    """The seed window's plane, refined and bounded by the coarse pass."""
     normal, offset, measured = _fit_seed_window(image, seed, k)
     scale = _clamp_noise(measured) if noise is None else float(noise)
     # The seed window's plane is only good near the seed: the coarse pass takes at least the
     # one-frame sigma, so that a refit on a large region replaces it.
     coarse, normal, offset, factor, spread = _coarse_region(
-        image, seed, normal, offset, k * max(scale, 1.0), gap, max_iterations
+        image, seed, normal, offset, k * max(scale, 1.0), gap, iterations
     )
     if noise is None:
         scale = _clamp_noise(max(measured, spread))
-    angle = max(max_angle_deg, _normal_noise_deg(image, seed, scale))
+    return _Start(coarse, factor, normal, offset, scale)
+
+
+def _grow_at_radius(
+    image: _DepthView,
+    seed: tuple[int, int],
+    start: _Start,
+    *,
+    k: float,
+    max_angle_deg: float,
+    adapt: bool,
+    gap: int,
+    max_iterations: int,
+) -> PlaneRegion:
+    """One growth with normals from windows of ``4 image.radius + 1`` pixels."""
+    angle = max(max_angle_deg, _normal_noise_deg(image, seed, start.scale))
     settings = _Growth(
         k=k,
-        scale=scale,
+        scale=start.scale,
         cos_max=math.cos(math.radians(angle)),
         gap=gap,
         max_iterations=max_iterations,
-        loose_first=factor == 1,  # else the coarse pass has fitted the plane to the region
-        adapt=noise is None,
+        loose_first=start.factor == 1,  # else the coarse pass has fitted the plane to the region
+        adapt=adapt,
     )
-    box = _bounding_box(coarse, factor, seed, factor + 2 * image.reach + gap + 2)
+    margin = start.factor + 2 * image.reach + gap + 2
+    box = _bounding_box(start.coarse, start.factor, seed, margin)
     scene = image.crop(box)
-    grown = _grow(scene, seed, normal, offset, settings)
+    grown = _grow(scene, seed, start.normal, start.offset, settings)
     if grown is not None and scene is not image and scene.cut(grown[0], gap + 1):
         scene = image  # the region reached the box's side: grow again over the whole image
-        grown = _grow(scene, seed, normal, offset, settings)
-    if grown is None:
+        grown = _grow(scene, seed, start.normal, start.offset, settings)
+    if grown is None or not grown[0].any():
         raise RegionError(
             f"seed ({seed[0]}, {seed[1]}): no plane grows from it; pick a pixel inside a flat "
             "surface."
@@ -251,6 +359,173 @@ def _grow(
     on_plane = scene.on_plane(normal, offset, settings.k * scale)
     mask = _complete_edges(mask, on_plane, scene, local, settings.gap)
     return mask, normal, offset, scale
+
+
+def planarity(
+    depth: np.ndarray, intrinsics: Intrinsics, region: PlaneRegion, *, sensor: StereoSensor = D455
+) -> str | None:
+    """Why ``region`` is not one plane, as a phrase with the figure, or None if it is one.
+
+    The residuals of the region's pixels about its plane, in one-frame sigmas of the sensor
+    at each pixel's depth, are explained by two models: a quadratic in the plane's own
+    coordinates (a curved surface) and two planes (a crease or a step; the pixels go to the
+    nearer one, a few times over). A model counts when what it explains stands well above
+    what it leaves (the noise): two planes apart by ``_SPLIT_SIGMAS`` times that noise, or a
+    curve whose sag is ``_CURVE_SIGMAS`` times it; and in either case by at least
+    ``_STRUCTURE_FLOOR`` one-frame sigmas, which real D4xx surfaces stay within (their
+    calibration bends a flat wall by about one sigma).
+
+    depth : (H, W) float64 metres, NaN = no data, the image the region grew on.
+    """
+    index = np.flatnonzero(region.mask)
+    if len(index) < _PLANARITY_LEAST:
+        return None
+    index = index[:: max(1, len(index) // _PLANARITY_POINTS)]
+    rows, cols = np.divmod(index, intrinsics.width)
+    z = depth.reshape(-1)[index]
+    points = intrinsics.deproject(cols.astype(float), rows.astype(float), z)
+    across = _apply(points, region.normal)
+    # A depth error moves a point along its ray: its share across the plane counts.
+    sigma = np.asarray(sensor.depth_rms(z, intrinsics.fx)) * np.abs(across / z)
+    residual = (across + region.d) / sigma
+    # Two planes ``g`` apart, a crease or a curve of that size leave at least about 0.29 g
+    # (a ramp's RMS, g / sqrt(12)) about one plane: residuals quieter than a quarter of the
+    # floor hold nothing the check could report (a filtered capture of a flat face).
+    if float(np.sqrt(np.mean(residual**2))) < _STRUCTURE_FLOOR / 4:
+        return None
+    axes = np.linalg.svd(np.eye(3) - np.outer(region.normal, region.normal))[0][:, :2]
+    moved = points - points.mean(axis=0)
+    planar = np.stack([_apply(moved, axis) for axis in axes.T], axis=1)  # (N, 2) m in the plane
+    quadratic, curved_rest, curve = _curve(planar, residual, sigma)
+    split_rest, split = _two_planes(planar, residual, sigma, quadratic)
+    if split is not None and split_rest <= curved_rest:
+        gap, angle, noise = split
+        if gap > max(_SPLIT_SIGMAS * noise, _STRUCTURE_FLOOR):
+            if angle >= _CREASE_DEG:
+                return f"its pixels lie on two planes {angle:.0f}° apart"
+            typical = float(np.median(sigma))
+            return f"its residuals split into two groups {1000 * gap * typical:.0f} mm apart"
+    sag, length, noise = curve
+    if sag > max(_CURVE_SIGMAS * noise, _STRUCTURE_FLOOR):
+        typical = float(np.median(sigma))
+        return f"it curves by {1000 * sag * typical:.0f} mm over {length:.2f} m"
+    return None
+
+
+def _design(planar: np.ndarray, quadratic: bool) -> np.ndarray:
+    s, t = planar[:, 0], planar[:, 1]
+    columns = [np.ones_like(s), s, t] + ([s * s, s * t, t * t] if quadratic else [])
+    return np.stack(columns, axis=1)
+
+
+def _weighted_fit(design: np.ndarray, residual: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """Least squares of ``residual`` (in sigmas) by ``design / sigma`` (metres to sigmas)."""
+    return _solve(design / sigma[:, None], residual)
+
+
+def _solve(design: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Least squares by the normal equations, summed without BLAS: on a busy machine its
+    threads make these (N, 3) products a hundred times slower."""
+    gram = np.einsum("ij,ik->jk", design, design)
+    return np.linalg.lstsq(gram, np.einsum("ij,i->j", design, values), rcond=None)[0]
+
+
+def _apply(design: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,j->i", design, coefficients)
+
+
+def _side_fits(design: np.ndarray, residual: np.ndarray, starts: np.ndarray):
+    """One plane fitted to each side of each split, all splits at once.
+
+    starts : (K, N) bool. A side's least squares needs only its sums of the design's outer
+    products and of its products with the residual, so the splits cost one pass over the
+    points, not two fits each. Returns the (K, 2, 3) fits and the (K,) RMS they leave, inf
+    where a side holds too few pixels.
+    """
+    count = design.shape[0]
+    outer = (design[:, :, None] * design[:, None, :]).reshape(count, -1)
+    per_point = np.concatenate([outer, design * residual[:, None], residual[:, None] ** 2], 1)
+    sides = np.stack([per_point[start].sum(axis=0) for start in starts])
+    both = np.stack([sides, per_point.sum(axis=0) - sides], axis=1)  # (K, 2, 13)
+    gram = both[..., :9].reshape(*both.shape[:2], 3, 3) + 1e-12 * np.eye(3)
+    product = both[..., 9:12]
+    fits = np.linalg.solve(gram, product[..., None])[..., 0]
+    left = both[..., 12] - np.einsum("kgj,kgj->kg", product, fits)
+    small = np.minimum(starts.sum(axis=1), count - starts.sum(axis=1)) < _SPLIT_LEAST * count
+    rms = np.sqrt(np.maximum(left.sum(axis=1), 0.0) / count)
+    return fits, np.where(small, np.inf, rms)
+
+
+def _robust_sigma(values: np.ndarray) -> float:
+    return max(MAD_TO_SIGMA * float(np.median(np.abs(values - np.median(values)))), 1e-6)
+
+
+def _curve(planar, residual, sigma):
+    """The quadratic model: its coefficients, the noise it leaves, and (sag, length, noise).
+
+    The sag is the spread (1st to 99th percentile) of the quadratic's part that no plane
+    takes, in sigmas; the length is the region's extent, metres, along the direction it
+    bends most.
+    """
+    design = _design(planar, True)
+    coefficients = _weighted_fit(design, residual, sigma)
+    fitted = _apply(design, coefficients) / sigma
+    noise = _robust_sigma(residual - fitted)
+    linear = _design(planar, False) / sigma[:, None]
+    bend = fitted - _apply(linear, _solve(linear, fitted))
+    sag = float(np.subtract(*np.percentile(bend, [99, 1])))
+    a, b, c = coefficients[3:]
+    direction = np.linalg.eigh(np.array([[2 * a, b], [b, 2 * c]]))[1]
+    values = np.abs(np.linalg.eigvalsh(np.array([[2 * a, b], [b, 2 * c]])))
+    along = _apply(planar, direction[:, int(np.argmax(values))])
+    length = float(np.subtract(*np.percentile(along, [99, 1])))
+    return coefficients, noise, (sag, length, noise)
+
+
+def _two_planes(planar, residual, sigma, quadratic):
+    """The two-plane model: the noise it leaves and (gap, angle degrees, noise), or None.
+
+    The split starts from the best of: the residual's side of its median, the side of the
+    line through the quadratic's apex across its strongest bend (a crease), and lines across
+    the region (a step); then each pixel goes to the nearer plane a few times over. The gap
+    is the median distance between the two planes over the region, in sigmas.
+    """
+    design = _design(planar, False) / sigma[:, None]
+    a, b, c = quadratic[3:]
+    hessian = np.array([[2 * a, b], [b, 2 * c]])
+    values, vectors = np.linalg.eigh(hessian)
+    direction = vectors[:, int(np.argmax(np.abs(values)))]
+    along = _apply(planar, direction)
+    bend = float(direction @ hessian @ direction)
+    apex = -float(quadratic[1:3] @ direction) / bend if bend else math.nan
+    low, high = np.percentile(along, [10, 90])
+    apex = float(np.clip(apex, low, high)) if np.isfinite(apex) else float(np.median(along))
+    starts = [residual > np.median(residual), along > apex]
+    # A step is fitted by a tilted plane, whose residuals change sign within each side: lines
+    # across the region's middle in four directions start the split too.
+    for angle in np.radians([0.0, 45.0, 90.0, 135.0]):
+        across = _apply(planar, np.array([math.cos(angle), math.sin(angle)]))
+        starts.append(across > np.median(across))
+    fits, rms = _side_fits(design, residual, np.array(starts))
+    best = int(np.argmin(rms))
+    if not np.isfinite(rms[best]):
+        return math.inf, None
+    fits = fits[best]
+    for _ in range(_SPLIT_ROUNDS):
+        rests = residual[:, None] - np.einsum("ij,gj->ig", design, fits)
+        labels = np.abs(rests[:, 0]) < np.abs(rests[:, 1])
+        refit, rms = _side_fits(design, residual, labels[None])
+        if not np.isfinite(rms[0]):
+            break
+        fits = refit[0]
+    rests = residual[:, None] - np.einsum("ij,gj->ig", design, fits)
+    nearer = np.abs(rests[:, 0]) < np.abs(rests[:, 1])
+    noise = _robust_sigma(np.where(nearer, rests[:, 0], rests[:, 1]))
+    gap = float(np.median(np.abs(_apply(design, fits[0] - fits[1]))))
+    # Each plane's slopes against the region's plane, metres of residual per metre.
+    tilts = [np.array([*fit[1:], -1.0]) for fit in fits]
+    cos = abs(tilts[0] @ tilts[1]) / (np.linalg.norm(tilts[0]) * np.linalg.norm(tilts[1]))
+    return noise, (gap, math.degrees(math.acos(min(cos, 1.0))), noise)
 
 
 def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -583,8 +858,8 @@ def _normals(
     return grad_u, grad_v, along, length
 
 
-def _snap_seed(z: np.ndarray, seed: tuple[int, int], snap: int) -> tuple[int, int]:
-    """The seed, or the nearest pixel with depth within ``snap`` pixels of it."""
+def _check_seed(z: np.ndarray, seed: tuple[int, int]) -> tuple[int, int]:
+    """The seed as (u, v) ints inside the image, or a SeedError naming it."""
     height, width = z.shape
     try:
         u, v = (int(c) for c in seed)
@@ -598,19 +873,72 @@ def _snap_seed(z: np.ndarray, seed: tuple[int, int], snap: int) -> tuple[int, in
             f"seed ({u}, {v}) is outside the {width}x{height} depth image; "
             f"expected 0 <= u < {width} and 0 <= v < {height}."
         )
-    if np.isfinite(z[v, u]):
-        return u, v
+    return u, v
+
+
+def _snap_seed(z: np.ndarray, seed: tuple[int, int], snap: int) -> tuple[int, int]:
+    """The seed, or the nearest pixel of a surface that holds a good share of the pixels
+    within ``snap`` of it (the largest if none does).
+
+    The window's pixels with depth are joined to their 4-neighbours unless the depth jumps
+    between them by more than ``_EDGE_JUMP`` of the depth; the pixels beside a jump belong to
+    no surface (their normals and depths are an edge's).
+    """
+    u, v = seed
+    height, width = z.shape
     v0, v1 = max(v - snap, 0), min(v + snap + 1, height)
     u0, u1 = max(u - snap, 0), min(u + snap + 1, width)
-    rows, cols = np.nonzero(np.isfinite(z[v0:v1, u0:u1]))
-    distance = (rows + v0 - v) ** 2 + (cols + u0 - u) ** 2
-    near = distance <= snap * snap
-    if not near.any():
+    window = z[v0:v1, u0:u1]
+    valid = np.isfinite(window)
+    rows, cols = np.mgrid[v0:v1, u0:u1]
+    near = (rows - v) ** 2 + (cols - u) ** 2 <= snap * snap
+    if not (valid & near).any():
         raise SeedError(
             f"seed ({u}, {v}) has no depth within {snap} pixels; pick a pixel on the surface."
         )
-    best = np.flatnonzero(near)[np.argmin(distance[near])]
-    return int(cols[best] + u0), int(rows[best] + v0)
+    filled = np.where(valid, window, 0.0)
+    inside = valid.copy()
+    for first, second in (
+        ((slice(None, -1), slice(None)), (slice(1, None), slice(None))),  # rows
+        ((slice(None), slice(None, -1)), (slice(None), slice(1, None))),  # columns
+    ):
+        a, b = filled[first], filled[second]
+        jump = valid[first] & valid[second] & (np.abs(a - b) > _EDGE_JUMP * np.minimum(a, b))
+        inside[first] &= ~jump
+        inside[second] &= ~jump
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        inside.view(np.uint8), connectivity=4
+    )
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    if count < 2:  # every pixel is beside a jump: the nearest one with depth
+        surface = valid & near
+    else:
+        # A thin board is a minority in the window, yet a surface: it is kept when it holds
+        # a good share of the window; a strip or a speck beside a shadow is not.
+        large = np.flatnonzero(areas >= _SURFACE_SHARE * np.count_nonzero(near))
+        keep = large + 1 if len(large) else [1 + int(np.argmax(areas))]
+        surface = np.isin(labels, keep)
+    if surface[v - v0, u - u0]:
+        return u, v
+    if valid[v - v0, u - u0]:
+        # Off an edge, the seed goes a normal window's reach inside the surface, where its
+        # normals are the surface's own.
+        inset = cv2.erode(surface.view(np.uint8), np.ones((5, 5), np.uint8)).view(bool)
+        surface = inset if inset.any() else surface
+    surface = surface & near if (surface & near).any() else surface
+    distance = np.where(surface, (rows - v) ** 2 + (cols - u) ** 2, np.iinfo(np.int64).max)
+    best = np.unravel_index(int(np.argmin(distance)), distance.shape)
+    return int(cols[best]), int(rows[best])
+
+
+# Neighbouring pixels whose depths differ by more than this share of the depth are on two
+# surfaces: a floor seen at 80° from its normal steps by 1 % of the depth per pixel at
+# 617 px focal length, a box 0.1 m before a wall at 2 m by 5 %.
+_EDGE_JUMP = 0.03
+# A surface holds at least this share of the window round the seed: a 38 mm stud 6 px wide
+# at 2.5 m fills a third of an 11 px window, a strip left between a shadow and a crease a
+# few per cent.
+_SURFACE_SHARE = 0.25
 
 
 def _fit_seed_window(
@@ -742,6 +1070,25 @@ _SETTLED_COARSE = 0.002
 
 # Points a refit during growth takes at most; the region's final plane is fitted to all.
 _STEERING_POINTS = 8000
+
+# Not one plane. A region of fewer pixels is not judged; larger ones on an even sample of
+# about this many (the figures change by a few per cent from 6,000).
+_PLANARITY_LEAST = 200
+_PLANARITY_POINTS = 2000
+# Two groups of Gaussian noise split at its median are 1.6 of its sigmas apart, leaving 0.6:
+# a gap of 2.7 times what is left. Six times is no accident of noise; a fitted quadratic's
+# sag on noise alone is a fraction of a sigma, so six times is no accident either.
+_SPLIT_SIGMAS = 6.0
+_CURVE_SIGMAS = 6.0
+# ... and the structure must reach this many one-frame sigmas at its depth: a filtered real
+# D4xx surface bends by about one (the calibration's low-order error).
+_STRUCTURE_FLOOR = 2.0
+# Two planes at least this far apart in angle are called a crease, else a step.
+_CREASE_DEG = 2.0
+# The smaller group holds at least this share of the pixels (else a few stray pixels would
+# make a "plane"); the pixels go to the nearer plane this many times.
+_SPLIT_LEAST = 0.1
+_SPLIT_ROUNDS = 3
 
 # The noise scale, in one-frame sigmas, is kept within this range: below it the depth unit
 # (1 mm) dominates; above it the image is not the camera's depth.

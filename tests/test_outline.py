@@ -258,8 +258,10 @@ def test_lift_round_trips_3d_corners(yaw, pitch, distance, spin):
     outline = extract_outline(region, CAMERA)
     assert len(outline.outer) == 4 and len(outline.holes) == 1 and len(outline.holes[0]) == 4
     assert np.allclose(outline.outer @ normal + d, 0.0, atol=1e-12)
-    # A pixel's footprint on the tilted plane at the farthest corner.
-    footprint = panel[:, 2].max() / CAMERA.fx / (math.cos(y) * math.cos(p))
+    # A pixel's footprint on the tilted plane at the farthest corner; a corner where two
+    # fitted edges meet lands within 1.5 of them (an edge 1.5° off the pixel grid is one long
+    # staircase step: hypothesis found yaw -8°, pitch 2°, spin 88.5° at 1.05 footprints).
+    footprint = 1.5 * panel[:, 2].max() / CAMERA.fx / (math.cos(y) * math.cos(p))
     assert hausdorff(outline.outer, panel) < footprint
     assert hausdorff(outline.holes[0], opening) < footprint
     assert np.allclose(CAMERA.project(outline.outer), outline.outer_px, atol=1e-9)

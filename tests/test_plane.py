@@ -7,13 +7,14 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import shared_data
 
 from fv_vision import sim
 from fv_vision.camera import D435, D455, Intrinsics
 from fv_vision.capture import load_capture
 from fv_vision.errors import FvError, FvWarning, RegionError, SeedError
 from fv_vision.filters import filter_capture
-from fv_vision.plane import PlaneRegion, fit_plane, grow_plane
+from fv_vision.plane import PlaneRegion, fit_plane, grow_plane, planarity
 
 CAM = Intrinsics(width=320, height=240, fx=160.0, fy=160.0, ppx=161.3, ppy=118.4)
 WALL, SIDE = sim.SURFACES.index("wall"), sim.SURFACES.index("side")
@@ -301,3 +302,136 @@ def test_real_corner_walls_give_one_region_each(corner):
     assert right.rms < 6e-3
     assert left.rms < 30e-3
     assert 80.0 < angle_deg(left.normal, right.normal) < 90.0
+
+
+# --- not one plane --------------------------------------------------------------------------
+
+RIDGE_CAM = sim.d455_intrinsics(424, 240)
+
+
+def ridge_depth(angle_deg: float, noise: float, seed: int = 0) -> np.ndarray:
+    """Two planes ``angle_deg`` apart meeting along a vertical line 1.5 m away, with
+    ``noise`` times the D455's one-frame noise (0.35 is a filtered 30-frame capture's)."""
+    half = np.radians(angle_deg / 2)
+    left = plane_depth(RIDGE_CAM, [-np.sin(half), 0, -np.cos(half)], 1.5)
+    right = plane_depth(RIDGE_CAM, [np.sin(half), 0, -np.cos(half)], 1.5)
+    depth = np.minimum(left, right)
+    rng = np.random.default_rng(seed)
+    return depth + rng.normal(0.0, 1.0, depth.shape) * noise * D455.depth_rms(depth, RIDGE_CAM.fx)
+
+
+def region_of(depth: np.ndarray, cam: Intrinsics, mask: np.ndarray) -> PlaneRegion:
+    v, u = np.nonzero(mask)
+    normal, d, rms = fit_plane(cam.deproject(u, v, depth[v, u]))
+    return PlaneRegion(mask, normal, d, rms, (int(u[0]), int(v[0])), int(mask.sum()), False)
+
+
+def test_a_region_mixing_two_planes_10_degrees_apart_is_named():
+    depth = ridge_depth(10.0, 0.35)
+    mask = np.zeros(depth.shape, bool)
+    mask[40:200, 152:272] = True  # 0.8 m across the crease
+    problem = planarity(depth, RIDGE_CAM, region_of(depth, RIDGE_CAM, mask))
+    assert problem is not None and "two planes" in problem
+    assert 8 <= int(problem.split("planes ")[1].split("°")[0]) <= 12
+
+
+def test_a_grown_region_over_a_shallow_crease_warns_and_strict_refuses():
+    depth = ridge_depth(5.0, 0.35)
+    with pytest.warns(FvWarning, match=r"not one plane: its pixels lie on two planes [4-6]° apart"):
+        grow_plane(depth, RIDGE_CAM, (200, 120))
+    with pytest.raises(RegionError, match=r"seed \(200, 120\).*not one plane"):
+        grow_quietly(depth, RIDGE_CAM, (200, 120), strict=True)
+
+
+def test_a_step_between_two_parallel_planes_is_named_in_mm():
+    depth = plane_depth(RIDGE_CAM, [0, 0, -1.0], 1.0)
+    depth[:, 212:] += 0.012
+    rng = np.random.default_rng(2)
+    depth += rng.normal(0.0, 0.35, depth.shape) * D455.depth_rms(depth, RIDGE_CAM.fx)
+    with pytest.warns(FvWarning, match=r"split into two groups 1[0-4] mm apart"):
+        grow_plane(depth, RIDGE_CAM, (212, 120))
+
+
+@pytest.mark.parametrize(("radius", "distance"), [(0.04, 0.6), (0.15, 1.0), (0.5, 1.5)])
+def test_a_cylinder_curves(radius, distance):
+    # A mug, a post, a drum: the axis vertical, the nearest line ``distance`` away.
+    x = pixel_rays(RIDGE_CAM)[..., 0]
+    centre = distance + radius
+    a, b, c = x**2 + 1, -2 * centre, centre**2 - radius**2
+    disc = b * b - 4 * a * c
+    depth = np.where(disc >= 0, (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a), 3.0)
+    rng = np.random.default_rng(5)
+    depth += rng.normal(0.0, 0.35, depth.shape) * D455.depth_rms(depth, RIDGE_CAM.fx)
+    with pytest.warns(FvWarning, match=r"not one plane: it curves by \d+ mm over 0\.\d+ m"):
+        grow_plane(depth, RIDGE_CAM, (212, 120))
+
+
+@pytest.mark.parametrize(("distance", "yaw"), [(1.0, 0.0), (3.0, 0.0), (2.0, 25.0)])
+def test_simulated_frames_are_one_plane(distance, yaw):
+    shot, depth, seed = scene(distance, yaw, 1.0)
+    region = grow_quietly(depth, shot.capture.intrinsics, seed)
+    assert planarity(depth, shot.capture.intrinsics, region) is None
+
+
+BOX_FLOOR_SEEDS = {
+    "f1": {"box face": (520, 260), "small box": (300, 300), "floor": (300, 440)},
+    "f4": {"box": (260, 200), "floor": (400, 420), "drawer": (580, 120)},
+    "f7": {"floor": (400, 440), "wall": (120, 120)},
+    "f9": {"box face": (420, 280), "floor": (400, 450), "board": (80, 200)},
+}
+
+
+def box_floor_frame(name: str) -> tuple[np.ndarray, Intrinsics]:
+    """One real D4xx frame of a box on a floor (640 x 480, D435-like optics), filtered."""
+    import json
+
+    import cv2
+
+    from fv_vision.capture import Capture
+
+    folder = shared_data(f"depth/realsense_d4xx_box_floor/{name}")
+    raw = cv2.imread(str(folder / "000000.png"), cv2.IMREAD_UNCHANGED)
+    meta = json.loads((folder / "intrinsics.json").read_text())
+    cam = Intrinsics(**{key: meta[key] for key in ("width", "height", "fx", "fy", "ppx", "ppy")})
+    return filter_capture(Capture(raw[None], meta["depth_scale"], cam)), cam
+
+
+@pytest.mark.parametrize("frame", sorted(BOX_FLOOR_SEEDS))
+def test_real_planar_surfaces_are_one_plane(frame):
+    depth, cam = box_floor_frame(frame)
+    for surface, seed in BOX_FLOOR_SEEDS[frame].items():
+        region = grow_quietly(depth, cam, seed, sensor=D435)
+        assert planarity(depth, cam, region, sensor=D435) is None, surface
+
+
+def test_real_corner_walls_are_one_plane_each(corner):
+    capture, depth = corner
+    for seed in (LEFT_SEED, RIGHT_SEED):
+        region = grow_quietly(depth, capture.intrinsics, seed, sensor=D435)
+        assert planarity(depth, capture.intrinsics, region, sensor=D435) is None
+
+
+# --- a seed on an edge ----------------------------------------------------------------------
+
+
+def test_a_seed_on_a_thin_strip_beside_a_shadow_moves_to_the_surface_and_says_so():
+    depth = plane_depth(CAM, [0, 0, -1.0], 1.5)
+    depth[:, 150:154] = np.nan  # the occlusion shadow beside a board 1 m before a wall
+    depth[:, 154:156] = 1.8  # a 2 px strip of flying pixels between the shadow and the wall
+    depth[:, 156:] = 2.5
+    with pytest.warns(
+        FvWarning, match=r"seed 155,120 is on a depth edge; grown from 1(5[89]|6[0-9]),120"
+    ):
+        region = grow_plane(depth, CAM, (155, 120))
+    assert region.requested_seed == (155, 120) and region.seed_moved
+    assert region.mask[:, 160:].all() and not region.mask[:, :156].any()
+    # Seeds a few pixels apart on the strip and the wall's edge grow the same wall (a seed in
+    # the shadow itself goes to the nearest depth, which may be the board's).
+    for u in (154, 156, 158):
+        assert iou(grow_quietly(depth, CAM, (u, 120)).mask, region.mask) > 0.95
+
+
+def test_a_seed_on_its_surface_does_not_move():
+    depth = plane_depth(CAM, [0, 0, -1.0], 1.5)
+    region = grow_quietly(depth, CAM, (160, 120))
+    assert region.seed == region.requested_seed == (160, 120) and not region.seed_moved
