@@ -20,9 +20,10 @@ import dataclasses
 
 import numpy as np
 
-from .camera import sensor_for_device
+from .camera import NoiseModel
 from .capture import Capture
 from .filters import filter_capture
+from .noise import noise_model
 from .outline import FrameOutline, extract_outline
 from .plane import PlaneRegion, grow_plane
 
@@ -36,11 +37,13 @@ class Extraction:
     depth : (H, W) float64, metres, NaN where no data — the filtered image the plane grew on.
     region : the grown :class:`~fv_vision.plane.PlaneRegion`.
     outline : the :class:`~fv_vision.outline.FrameOutline`, metres, camera frame.
+    noise : which noise model was used and why (a sentence).
     """
 
     depth: np.ndarray
     region: PlaneRegion
     outline: FrameOutline
+    noise: str = ""
 
 
 def extract_frame(
@@ -48,19 +51,27 @@ def extract_frame(
     seed: tuple[int, int],
     *,
     depth: np.ndarray | None = None,
+    sensor: NoiseModel | str | None = None,
     strict: bool = False,
 ) -> Extraction:
     """Measure the planar face of a frame that contains ``seed`` = (u, v), pixels.
 
     ``depth`` is an already filtered image of ``capture`` ((H, W) float64 metres, NaN = no
     data); pass it when several seeds are measured in one capture so the frames are filtered
-    once. ``strict``: a region that is not one plane (two planes, a curve) is a
+    once. ``sensor``: the noise model (a :class:`~fv_vision.camera.StereoSensor` or
+    :class:`~fv_vision.camera.NoiseLaw`, or a known sensor's name such as ``"D415"``); by
+    default the capture's device's, or one estimated from the capture when the device is
+    unknown (:func:`fv_vision.noise.noise_model`; ``Extraction.noise`` says which and why).
+    ``strict``: a region that is not one plane (two planes, a curve) is a
     :class:`~fv_vision.errors.RegionError` instead of a warning, as in
     :func:`~fv_vision.plane.grow_plane`.
     """
+    if sensor is None or isinstance(sensor, str):
+        model, reason = noise_model(capture, sensor=sensor)
+    else:
+        model, reason = sensor, f"{sensor.name} model, as given"
     if depth is None:
-        depth = filter_capture(capture)
-    sensor = sensor_for_device(capture.device)
-    region = grow_plane(depth, capture.intrinsics, seed, sensor=sensor, strict=strict)
+        depth = filter_capture(capture, sensor=model)
+    region = grow_plane(depth, capture.intrinsics, seed, sensor=model, strict=strict)
     outline = extract_outline(region, capture.intrinsics)
-    return Extraction(depth=depth, region=region, outline=outline)
+    return Extraction(depth=depth, region=region, outline=outline, noise=reason)

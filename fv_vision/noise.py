@@ -35,7 +35,7 @@ import dataclasses
 
 import numpy as np
 
-from .camera import NoiseLaw, NoiseModel, known_sensor_for_device, sensor_named
+from .camera import D455, NoiseLaw, NoiseModel, known_sensor_for_device, sensor_named
 from .capture import Capture
 from .errors import CaptureError
 
@@ -95,12 +95,35 @@ def noise_model(capture: Capture, *, sensor: str | None = None) -> tuple[NoiseMo
     estimate = estimate_noise(capture)
     law = estimate.law
     why = "no device named" if not capture.device else f"device {capture.device!r} not known"
-    source = f"{capture.frames} frames" if estimate.method == "temporal" else "one frame"
-    at_1m = 1000 * float(law.depth_rms(1.0, capture.intrinsics.fx))
-    return law, f"{why}; noise estimated from {source}: {at_1m:.1f} mm at 1 m, {_LAW[law.power]}"
+    fx = capture.intrinsics.fx
+    at_1m = 1000 * float(law.depth_rms(1.0, fx))
+    if estimate.method == "temporal":
+        return law, (
+            f"{why}; noise estimated from {capture.frames} frames: {at_1m:.1f} mm at 1 m, "
+            f"{_LAW[law.power]}"
+        )
+    # One frame's local plane fits see only the noise that differs from pixel to pixel; a
+    # stereo camera's noise is also correlated over its matching window (the estimate read
+    # 20 % low on the simulator, a third of the D435 bag's model), so it is a lower bound: it
+    # can raise the model above the D455's (a noisier camera, a Kinect), never lower it.
+    z = float(np.median(capture.depth[0][capture.depth[0] > 0])) * capture.depth_scale
+    read, floor = (1000 * float(m.depth_rms(z, fx)) for m in (law, FALLBACK_SENSOR))
+    if read <= floor:
+        return FALLBACK_SENSOR, (
+            f"{why}; one frame's local plane fits read {read:.1f} mm at its {z:.1f} m, no more "
+            f"than a {FALLBACK_SENSOR.name} ({floor:.1f} mm), so the {FALLBACK_SENSOR.name} model "
+            "is used (one frame cannot see correlated noise; more frames or --sensor tell it)"
+        )
+    return law, (
+        f"{why}; noise estimated from one frame: {at_1m:.1f} mm at 1 m, {_LAW[law.power]} "
+        "(a lower bound: one frame cannot see correlated noise)"
+    )
 
 
 _LAW = {0: "constant", 1: "z law", 2: "z² law"}
+#: The model of a camera that names no device, unless its data show it noisier (the paper's
+#: camera; :func:`fv_vision.camera.sensor_for_device` falls back to it too).
+FALLBACK_SENSOR = D455
 
 
 def estimate_noise(capture: Capture) -> NoiseEstimate:

@@ -11,7 +11,7 @@ import pytest
 from conftest import shared_data
 
 from fv_vision import sim
-from fv_vision.camera import D435, KINECT_V1, KNOWN_SENSORS, Intrinsics, StereoSensor
+from fv_vision.camera import D435, D455, KINECT_V1, KNOWN_SENSORS, Intrinsics, StereoSensor
 from fv_vision.capture import Capture, load_capture
 from fv_vision.errors import CaptureError
 from fv_vision.noise import estimate_noise, noise_model
@@ -67,7 +67,9 @@ def test_the_d435_recording_without_its_name_gets_a_plausible_figure(d435_bag):
     model, reason = noise_model(capture)
     at_1m = model.depth_rms(1.0, capture.intrinsics.fx)
     assert 0.5e-3 < at_1m < 5e-3, reason
-    assert "from one frame" in reason  # two frames are too few for a temporal spread
+    # Two frames are too few for a temporal spread; one frame's local planes read 1.4 mm at
+    # 1 m, under the D455's at this focal length, a lower bound: the D455 model stands.
+    assert "one frame's local plane fits read" in reason and model is D455
 
 
 def test_sensor_overrides_and_unknown_names_list_the_known_ones():
@@ -109,7 +111,21 @@ def test_a_real_realsense_frame_gets_a_plausible_figure():
     # A D4xx at 640 x 480: D415/D435 data sheets give 2-3 mm at 1 m for one frame; the local
     # planes read low on correlated noise, so anything from 0.5 to 5 mm is plausible.
     assert 0.5e-3 < model.depth_rms(1.0, capture.intrinsics.fx) < 5e-3, reason
-    assert reason.startswith("no device named; noise estimated from one frame: ")
+    assert 0.5e-3 < estimate_noise(capture).law.depth_rms(1.0, capture.intrinsics.fx) < 5e-3
+    assert reason.startswith("no device named; one frame's local plane fits read ")
+
+
+def test_one_frame_of_a_noisier_camera_than_the_fallback_gets_its_own_law():
+    # The Kinect v1 case: one frame, no device name, more noise than a D455.
+    shot = sim.simulate_capture(
+        sim.paper_frame("square"), sim.pose_facing(2.0), frames=1, intrinsics=SMALL,
+        sensor=NARROW, wall_distance=2.5, seed=4,
+    )  # fmt: skip
+    model, reason = noise_model(unnamed(shot))
+    assert model is not D455 and reason.startswith(
+        "no device named; noise estimated from one frame"
+    )
+    assert model.depth_rms(2.0, SMALL.fx) > D455.depth_rms(2.0, SMALL.fx)
 
 
 def test_a_synthetic_render_gets_next_to_no_noise():
@@ -120,5 +136,8 @@ def test_a_synthetic_render_gets_next_to_no_noise():
     # ICL-NUIM writes fy negative (its y axis points up); the focal length is |fy|.
     cam = Intrinsics(width, height, k[0, 0], abs(k[1, 1]), k[0, 2], k[1, 2])
     capture = Capture(image[None].astype(np.uint16), 1 / 5000, cam, source="icl")
+    # A render: its depth only steps; the local planes read next to nothing, and the model
+    # falls back to the D455's rather than trusting a one-frame lower bound.
+    assert estimate_noise(capture).law.depth_rms(2.0, cam.fx) < 1e-3
     model, reason = noise_model(capture)
-    assert model.depth_rms(2.0, cam.fx) < 1e-3, reason  # a render: its depth steps only
+    assert model is D455 and "no more than a D455" in reason

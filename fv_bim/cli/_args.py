@@ -77,3 +77,21 @@ def add_out_option(
     )
     for alias in aliases:
         target.add_argument(alias, dest="out", metavar=metavar, help=argparse.SUPPRESS)
+
+
+def add_sensor_options(parser: argparse.ArgumentParser) -> None:
+    """``--sensor NAME`` (the noise model) and ``--strict`` (refuse a region that is not one
+    plane), shared by the commands that grow planes."""
+    parser.add_argument(
+        "--sensor",
+        metavar="NAME",
+        help="the depth camera's noise model (D405, D415, D435, D435i, D455, L515, "
+        "'Azure Kinect', 'Kinect v1'); default: the capture's device, else estimated from "
+        "the capture",
+    )
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse a region that is not one plane (two planes, a step, a curve) instead "
+        "of warning",
+    )

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from fv_vision.errors import OutputError
 
-from ._args import parse_seed
+from ._args import add_sensor_options, parse_seed
 
 if TYPE_CHECKING:
     from fv_vision.extract import Extraction
@@ -35,6 +35,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--overlay", metavar="OUT.png", help="draw region and outline over the depth"
     )
+    add_sensor_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -51,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     inputs = (args.capture,)
     check_output_paths(outputs, inputs=inputs)  # before the work, not after it
     capture = load_capture(args.capture)
-    result = extract_frame(capture, seed)
+    result = extract_frame(capture, seed, sensor=args.sensor, strict=args.strict)
     print(format_extraction(args.capture, capture.frames, result))
     with all_or_nothing(outputs, inputs=inputs) as temps:
         written = iter(temps)
@@ -75,6 +76,7 @@ def format_extraction(source: str, frames: int, result: Extraction) -> str:
     h, w = result.depth.shape
     lines = [
         f"{source}: {frames} frames {w}x{h}, seed {o.seed[0]},{o.seed[1]}",
+        f"noise model: {result.noise}",
         f"plane: normal ({o.normal[0]:+.4f}, {o.normal[1]:+.4f}, {o.normal[2]:+.4f}), "
         f"d {1000 * o.d:.1f} mm, fit rms {1000 * o.rms:.2f} mm, {o.pixels} pixels",
     ]
