@@ -128,6 +128,7 @@ def _check(layout, props):
         "within": f"≤ {tolerance_mm:g} mm",
         "near": f"≤ {NEAR_FACTOR * tolerance_mm:g} mm",
         "beyond": f"> {NEAR_FACTOR * tolerance_mm:g} mm",
+        "unmeasured": "",
         "unchecked": "",
     }
     for state in STATES:

@@ -1,11 +1,16 @@
 """Check framing as built against the plan: the work behind ``fv check``.
 
-For each element to check, the planned face that looks towards the registered camera is
-projected into the depth image to pick the seed pixel (BIM-guided seeding; or the user gives
-seeds and the planned face is found from the outline); the vision method measures the face's
-outline; the outline goes into the project frame through the registration; its vertices are
-paired with the planned ones and the deviation computed, for the element and for each member
-whose face was measured. The capture is filtered once for all elements.
+For each element to check, the planned face the registered camera sees is projected into
+the depth image: its most interior point is the seed the plane grows from, and its loops
+guide the measurement (:mod:`fv_bim.guided`): each planned edge is re-fitted to the grown
+region's boundary near it, the corners are where neighbouring fitted edges meet, so corner i
+is the as-built planned vertex i; edges the camera cannot see are unmeasured, never guessed.
+Members in the frame's plane get their share of the frame's corners; a member whose own face
+lies elsewhere (a noggin set back, blocking, a plate on edge) is seeded inside its own
+projected face and measured on its own region. With seeds given by the user instead, the
+data-driven outline is measured and matched to the planned face it shows, its vertices paired
+within a gate (:func:`fv_bim.match.match_gate`). The capture is filtered once for all
+elements.
 
 Example: the bundled square frame, registered with its stakes, checked from its GlobalId.
 
@@ -20,24 +25,35 @@ Example: the bundled square frame, registered with its stakes, checked from its 
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import math
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+import cv2
 import numpy as np
+import shapely
+from shapely.ops import polylabel
 
+from fv_vision.camera import NoiseModel
 from fv_vision.capture import Capture
-from fv_vision.errors import ElementError, FvError
+from fv_vision.errors import ElementError, FvError, FvWarning
 from fv_vision.extract import Extraction, extract_frame
 from fv_vision.filters import filter_capture
+from fv_vision.noise import noise_model
+from fv_vision.plane import PlaneRegion, grow_plane
 
 from .deviation import measure_deviation
-from .faces import FacePolygon
+from .faces import FacePolygon, faces_by_member, frame_members, member_face, visible_face
+from .guided import GuidedFace, band_width, element_reason, measure_face
 from .match import (
+    FaceMatch,
     MemberVertices,
     face_match,
     guided_seed,
+    match_gate,
     member_vertices,
     pair_vertices,
     seen_face,
@@ -65,6 +81,14 @@ EXIT_PASSED, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 MIN_MEMBER_OVERLAP = 0.5
 #: The element classes a seed's outline is matched against when no element is named.
 FRAME_CLASSES = ("IfcElementAssembly", "IfcWallElementedCase")
+#: Metres a planned vertex may lie off a member's edge and still be on it (a vertex merged
+#: from an export's near-duplicates lies half their distance off).
+ON_EDGE = 1e-3
+#: Share of a member's face that must be left once nearer faces are taken off for it to be
+#: seeded on its own.
+MIN_VISIBLE_SHARE = 0.1
+#: Seeds tried on a planned face before it is declared not seen.
+MAX_SEEDS = 4
 
 
 def check_tolerance(value: float, *, name: str = "tolerance") -> float:
@@ -88,20 +112,27 @@ def check_capture(
     seeds: Sequence[tuple[int, int]] = (),
     tolerance: float = DEFAULT_TOLERANCE,
     depth: np.ndarray | None = None,
+    sensor: NoiseModel | str | None = None,
     checked_at: datetime.datetime | None = None,
 ) -> CheckRun:
     """Check ``elements`` (GlobalIds) and the faces under ``seeds`` (pixels) in one capture.
 
     ``registration`` maps camera to project coordinates. ``depth`` is the filtered capture
-    ((H, W) float64 metres, NaN = no data) when the caller has it already.
+    ((H, W) float64 metres, NaN = no data) when the caller has it already. ``sensor``: the
+    noise model or a known sensor's name; by default the capture's device's, else estimated
+    (:func:`fv_vision.noise.noise_model`; ``CheckRun.noise`` says which and why).
     """
     tolerance = check_tolerance(tolerance)
     if not elements and not seeds:
         raise FvError("nothing to check: give at least one element GlobalId or seed pixel.")
     checked_at = checked_at or datetime.datetime.now(datetime.UTC).replace(microsecond=0)
+    if sensor is None or isinstance(sensor, str):
+        sensor, noise = noise_model(capture, sensor=sensor)
+    else:
+        noise = f"{sensor.name} model, as given"
     if depth is None:
-        depth = filter_capture(capture)
-    context = _Context(model, capture, registration, depth, tolerance, checked_at)
+        depth = filter_capture(capture, sensor=sensor)
+    context = _Context(model, capture, registration, depth, tolerance, checked_at, sensor)
     checks = [context.check_element(global_id) for global_id in dict.fromkeys(elements)]
     checks += [context.check_seed(tuple(seed)) for seed in dict.fromkeys(map(tuple, seeds))]
     flatten_checks(checks)
@@ -113,6 +144,7 @@ def check_capture(
         elements=tuple(checks),
         tolerance=tolerance,
         checked_at=checked_at,
+        noise=noise,
     )
 
 
@@ -127,12 +159,14 @@ def check_files(
     seeds: Sequence[tuple[int, int]] = (),
     tolerance: float = DEFAULT_TOLERANCE,
     similarity: bool = False,
+    sensor: str | None = None,
 ) -> tuple[Model, CheckRun]:
     """The whole check from files: open, filter, register with the stakes, check.
 
     Stakes come from ``stakes_path`` (a stakes CSV, ``stakes_crs`` "project" or "map") or,
-    without it, from the model's ``IfcAnnotation`` stakes. Nothing is written; returns the
-    model (to write the deviations into) and the run.
+    without it, from the model's ``IfcAnnotation`` stakes. ``sensor`` names the camera's
+    noise model (``--sensor``). Nothing is written; returns the model (to write the
+    deviations into) and the run.
     """
     from fv_vision.capture import load_capture
 
@@ -142,7 +176,8 @@ def check_files(
     tolerance = check_tolerance(tolerance)
     model = open_model(model_path)
     capture = load_capture(capture_path)
-    depth = filter_capture(capture)
+    noise = noise_model(capture, sensor=sensor)
+    depth = filter_capture(capture, sensor=noise[0])
     registration = register_capture(
         model,
         capture,
@@ -160,8 +195,9 @@ def check_files(
         seeds=seeds,
         tolerance=tolerance,
         depth=depth,
+        sensor=noise[0],
     )
-    return model, run
+    return model, dataclasses.replace(run, noise=noise[1])
 
 
 def write_outputs(
@@ -188,23 +224,22 @@ def write_outputs(
 class _Context:
     """What every element check of one run shares."""
 
-    def __init__(self, model, capture, registration, depth, tolerance, checked_at) -> None:
+    def __init__(self, model, capture, registration, depth, tolerance, checked_at, sensor):
         self.model = model
         self.capture = capture
         self.registration = registration
         self.depth = depth
         self.tolerance = tolerance
         self.checked_at = checked_at
+        self.sensor = sensor  # the noise model plane growth uses everywhere
 
     def check_element(self, global_id: str) -> ElementCheck:
         element = self.model.by_guid(global_id)
-        face = seen_face(self.model, element, self.registration)
+        groups, by_member = faces_by_member(self.model, element)
+        eye = self.registration.matrix[:3, 3]
+        face = visible_face(self.model, element, seen_from=eye, groups=groups)
         seed = guided_seed(face, self.registration, self.capture.intrinsics, name=_label(element))
-        extraction = extract_frame(self.capture, seed, depth=self.depth)
-        loops = self._measured_loops(extraction)
-        match = face_match(
-            face, self._measured_normal(extraction), self._measured_d(extraction), loops
-        )
+        region, match = self._grow_on_face(face, seed)
         if not match.plausible:
             raise ElementError(
                 f"{_label(element)}: the surface at pixel {seed[0]},{seed[1]}, where its planned face "
@@ -219,10 +254,12 @@ class _Context:
                 f"it is part of ({100 * match.overlap:.0f}% of the measured outline is its own); "
                 "check that element instead: its members get their own figures."
             )
-        return self._element_check(element, face, extraction, loops)
+        guided = self._measure(region, face)
+        members = self._members(element, face, guided, by_member)
+        return self._guided_check(element, face, region, guided, members=members)
 
     def check_seed(self, seed: tuple[int, int]) -> ElementCheck:
-        extraction = extract_frame(self.capture, seed, depth=self.depth)
+        extraction = extract_frame(self.capture, seed, depth=self.depth, sensor=self.sensor)
         loops = self._measured_loops(extraction)
         normal, d = self._measured_normal(extraction), self._measured_d(extraction)
         best = None
@@ -240,6 +277,265 @@ class _Context:
                 f"{self.model.path.name} ({', '.join(FRAME_CLASSES)})."
             )
         return self._element_check(best[1], best[2], extraction, loops)
+
+    # --- the plan-guided measurement ------------------------------------------------------
+
+    def _grow_on_face(self, face: FacePolygon, seed: tuple[int, int]):
+        """The region grown at ``seed`` and how well it shows ``face``. A frame of boards a
+        few pixels wide can put the seed on a board's side face or on its edge: then the
+        middles of the face's largest boards are tried (at most :data:`MAX_SEEDS`), and the
+        first region that shows the face is kept; otherwise the first one is returned."""
+        intrinsics = self.capture.intrinsics
+        attempts = []
+        for index, pixel in enumerate(self._face_seeds(face, seed)):
+            # Only the kept region's warnings are the user's: the others grew on other faces.
+            with warnings.catch_warnings(record=True) as said:
+                warnings.simplefilter("always")
+                try:
+                    region = grow_plane(self.depth, intrinsics, pixel, sensor=self.sensor)
+                except FvError:
+                    if index == 0:
+                        raise
+                    continue
+            match = self._region_match(face, region)
+            attempts.append((region, match, said))
+            if match.plausible:
+                break
+        region, match, said = attempts[-1] if attempts[-1][1].plausible else attempts[0]
+        for warning in said:
+            warnings.warn_explicit(
+                warning.message, warning.category, warning.filename, warning.lineno
+            )
+        return region, match
+
+    def _face_seeds(self, face: FacePolygon, seed: tuple[int, int]):
+        yield seed
+        intrinsics = self.capture.intrinsics
+        boards = sorted(face.group.faces, key=lambda f: -f.area)[: MAX_SEEDS - 1]
+        for board in boards:
+            ring = shapely.Polygon(face.to_plane(board.loops[0])).buffer(0)
+            if ring.is_empty or not isinstance(ring, shapely.Polygon):
+                continue
+            label = polylabel(ring, tolerance=1e-4)
+            centre = self.registration.to_camera(face.from_plane(np.array([[label.x, label.y]])))
+            if centre[0, 2] <= 0:
+                continue
+            u, v = intrinsics.project(centre[0])
+            if 2 <= u < intrinsics.width - 2 and 2 <= v < intrinsics.height - 2:
+                yield int(round(u)), int(round(v))
+
+    def _region_match(self, face: FacePolygon, region: PlaneRegion) -> FaceMatch:
+        """How well a grown region shows a planned face: plane angle and offset (project
+        frame), and the overlap in the image of the region with the projected face."""
+        normal = self.registration.direction_to_project(region.normal)
+        point = self.registration.to_project(-region.d * np.asarray(region.normal))
+        angle = np.degrees(np.arccos(np.clip(abs(float(normal @ face.normal)), 0.0, 1.0)))
+        centre = face.from_plane(np.array([face.polygon.centroid.coords[0]]))[0]
+        offset = abs(float(normal @ (centre - point)))
+        planned = self._face_mask(face, region.mask.shape)
+        union = np.count_nonzero(planned | region.mask)
+        overlap = np.count_nonzero(planned & region.mask) / union if union else 0.0
+        return FaceMatch(angle_deg=float(angle), offset=offset, overlap=float(overlap))
+
+    def _face_mask(self, face: FacePolygon, shape) -> np.ndarray:
+        """(H, W) bool: the pixels the planned face projects onto (its part in front)."""
+        image = np.zeros(shape, np.uint8)
+        rings = []
+        for loop in (face.outer, *face.holes):
+            camera = self.registration.to_camera(loop)
+            camera = camera[camera[:, 2] > 1e-3]
+            if len(camera) >= 3:
+                pixels = self.capture.intrinsics.project(camera)
+                pixels = np.clip(pixels, -1e5, 1e5)
+                rings.append(np.round(16 * pixels).astype(np.int32).reshape(-1, 1, 2))
+        if rings:
+            cv2.fillPoly(image, rings, 1, shift=4)
+        return image.astype(bool)
+
+    def _measure(self, region: PlaneRegion, face: FacePolygon) -> GuidedFace:
+        intrinsics = self.capture.intrinsics
+        seed_ray = intrinsics.rays(np.array(region.seed[0], float), np.array(region.seed[1], float))
+        distance = float(-region.d / (seed_ray @ region.normal)) * float(np.linalg.norm(seed_ray))
+        noise_px = float(region.rms) * 0.5 * (intrinsics.fx + intrinsics.fy) / max(distance, 1e-3)
+        return measure_face(
+            region,
+            (face.outer, *face.holes),
+            intrinsics=intrinsics,
+            registration=self.registration,
+            tolerance=self.tolerance,
+            noise_px=noise_px,
+            depth=self.depth,
+        )
+
+    def _guided_check(
+        self, element, face: FacePolygon, region, guided: GuidedFace, *, members=()
+    ) -> ElementCheck:
+        matched = guided.matched
+        measured_loops, measured_px = guided.loops_seen()
+        return ElementCheck(
+            global_id=element.GlobalId,
+            ifc_class=element.is_a(),
+            name=getattr(element, "Name", None),
+            deviation=self._deviation(
+                guided.measured[matched],
+                guided.planned[matched],
+                planned_vertices=len(matched),
+                coverage=guided.coverage,
+                reason=guided.reason,
+            ),
+            planned=guided.planned[matched],
+            measured=guided.measured[matched],
+            planned_loops=guided.planned_loops,
+            measured_loops=measured_loops,
+            planned_px=tuple(self._to_pixels(loop) for loop in guided.planned_loops),
+            measured_px=measured_px,
+            seed=tuple(region.seed),
+            region=region.mask,
+            face_origin=face.origin,
+            face_axes=face.axes,
+            members=tuple(members),
+        )
+
+    def _members(
+        self, element, face: FacePolygon, guided: GuidedFace, by_member: dict
+    ) -> list[ElementCheck]:
+        """Each member's own check: from its share of the frame's corners when its face is in
+        the frame's plane, else measured on its own face."""
+        planned = guided.planned
+        shares = member_vertices(face, planned, tolerance=ON_EDGE)
+        checks = []
+        for member in frame_members(self.model, element):
+            if member.GlobalId == element.GlobalId:  # a member is no member of itself
+                continue
+            if member.GlobalId in face.group.members:
+                check = self._share_check(member, face, guided, shares.get(member.GlobalId))
+            else:
+                check = self._own_face_check(member, face, by_member.get(member.GlobalId, []))
+            if check is not None:
+                checks.append(check)
+        return checks
+
+    def _share_check(
+        self, member, face: FacePolygon, guided: GuidedFace, on_member: MemberVertices | None
+    ) -> ElementCheck:
+        """A member in the frame's plane: the frame's measured corners on its face, each
+        displacement split by the member's edges through the corner (``MemberVertices``)."""
+        planned_all, matched = guided.planned, guided.matched
+        own_loops = tuple(
+            loop for f in face.group.faces if f.member == member.GlobalId for loop in f.loops
+        )
+        if on_member is None:
+            on_member = MemberVertices(np.zeros(0, int), np.zeros((0, 3, 3)))
+        keep = matched[on_member.indices]
+        share = MemberVertices(on_member.indices[keep], on_member.projections[keep])
+        member_planned = planned_all[share.indices]
+        displacement = guided.measured[share.indices] - member_planned
+        member_measured = member_planned + share.displacement(displacement)
+        coverage, reason = self._member_coverage(face, guided, own_loops)
+        return ElementCheck(
+            global_id=member.GlobalId,
+            ifc_class=member.is_a(),
+            name=getattr(member, "Name", None),
+            deviation=self._deviation(
+                member_measured,
+                member_planned,
+                planned_vertices=len(on_member.indices),
+                coverage=coverage,
+                reason=reason,
+            ),
+            planned=member_planned,
+            measured=member_measured,
+            planned_loops=own_loops,
+            face_origin=face.origin,
+            face_axes=face.axes,
+        )
+
+    def _member_coverage(self, face: FacePolygon, guided: GuidedFace, own_loops):
+        """The share of a member's part of the frame's outline that was measured, and why the
+        rest was not. Where a board meets another board in its plane there is no edge for
+        any camera to see, so only its part of the frame's outline counts."""
+        rings = [face.to_plane(loop) for loop in own_loops]
+        outline = shapely.MultiLineString([np.vstack([r, r[:1]]) for r in rings])
+        measured, unmeasured = [], []
+        for edge in guided.edges:
+            loop = guided.planned_loops[edge.loop]
+            a, b = face.to_plane(loop[[edge.start, (edge.start + 1) % len(loop)]])
+            segment = shapely.LineString([a, b]).buffer(ON_EDGE, cap_style="flat")
+            (measured if edge.measured else unmeasured).append((segment, edge))
+        everything = shapely.union_all([segment for segment, _ in measured + unmeasured])
+        total = outline.intersection(everything).length
+        if total <= ON_EDGE:
+            return 0.0, "occluded"
+        seen = shapely.union_all([segment for segment, _ in measured]) if measured else None
+        coverage = outline.intersection(seen).length / total if seen is not None else 0.0
+        along = [e for segment, e in unmeasured if outline.intersection(segment).length > ON_EDGE]
+        return float(min(coverage, 1.0)), element_reason(along)
+
+    def _own_face_check(self, member, face: FacePolygon, groups) -> ElementCheck | None:
+        """A member whose face is not in the frame's plane (a noggin set back, blocking, a
+        plate on edge), measured on its own region: seeded inside the part of its face that
+        the frame's face does not hide, away from its edges. None when no face of the member
+        looks the frame's way (nothing of it can be seen from this side)."""
+        own = member_face(groups, face.normal)
+        if own is None:
+            return None
+        eye = self.registration.matrix[:3, 3]
+        visible = own.polygon
+        if float(face.normal @ eye + face.d) < float(own.normal @ eye + own.d):
+            flat = [own.to_plane(loop) for loop in (face.outer, *face.holes)]
+            visible = visible.difference(shapely.Polygon(flat[0], flat[1:]).buffer(0))
+        pieces = [g for g in getattr(visible, "geoms", [visible]) if isinstance(g, shapely.Polygon)]
+        pieces = [p for p in pieces if not p.is_empty]
+        if not pieces or sum(p.area for p in pieces) < MIN_VISIBLE_SHARE * own.area:
+            return self._member_not_measured(member, own, "occluded")
+        label = polylabel(max(pieces, key=lambda p: p.area), tolerance=1e-4)
+        centre = self.registration.to_camera(own.from_plane(np.array([[label.x, label.y]])))[0]
+        intrinsics = self.capture.intrinsics
+        if centre[2] <= 0:
+            return self._member_not_measured(member, own, "out of view")
+        u, v = intrinsics.project(centre)
+        if not (2 <= u < intrinsics.width - 2 and 2 <= v < intrinsics.height - 2):
+            return self._member_not_measured(member, own, "out of view")
+        seed = (int(round(u)), int(round(v)))
+        z = self.depth[seed[1], seed[0]]
+        band = band_width(self.tolerance, self.registration.rms)
+        if np.isfinite(z) and z < centre[2] - band:
+            return self._member_not_measured(member, own, "occluded")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", FvWarning)
+                region = grow_plane(self.depth, intrinsics, seed, sensor=self.sensor)
+        except FvError:
+            return self._member_not_measured(member, own, "not found")
+        match = self._region_match(own, region)
+        if not (match.plausible and match.offset <= band):
+            # A nearer surface grew there: something in front of the member hides it.
+            ray = intrinsics.rays(np.array(float(seed[0])), np.array(float(seed[1])))
+            nearer = -region.d / float(ray @ region.normal) < centre[2] - band
+            return self._member_not_measured(member, own, "occluded" if nearer else "not found")
+        return self._guided_check(member, own, region, self._measure(region, own))
+
+    def _member_not_measured(self, member, own: FacePolygon, reason: str) -> ElementCheck:
+        loops = (own.outer, *own.holes)
+        return ElementCheck(
+            global_id=member.GlobalId,
+            ifc_class=member.is_a(),
+            name=getattr(member, "Name", None),
+            deviation=self._deviation(
+                np.zeros((0, 3)),
+                np.zeros((0, 3)),
+                planned_vertices=sum(len(loop) for loop in loops),
+                coverage=0.0,
+                reason=reason,
+            ),
+            planned=np.zeros((0, 3)),
+            measured=np.zeros((0, 3)),
+            planned_loops=loops,
+            face_origin=own.origin,
+            face_axes=own.axes,
+        )
+
+    # --- the data-driven outline (checks from seeds) ---------------------------------------
 
     def _measured_loops(self, extraction: Extraction) -> list[np.ndarray]:
         outline = extraction.outline
@@ -260,8 +556,15 @@ class _Context:
         planned_loops = (face.outer, *face.holes)
         planned = np.vstack(planned_loops)
         measured = np.vstack(loops)
-        pairs = pair_vertices(measured, planned)
-        deviation = self._deviation(pairs.measured, pairs.planned, measured, planned)
+        gate = match_gate(self.tolerance, self.registration.rms)
+        pairs = pair_vertices(measured, planned, gate=gate)
+        deviation = self._deviation(
+            pairs.measured,
+            pairs.planned,
+            planned_vertices=len(planned),
+            coverage=_paired_coverage(planned_loops, pairs.planned_index),
+            reason="not found",
+        )
         members = []
         displacement = pairs.measured - pairs.planned
         for member_id, on_member in member_vertices(face, planned).items():
@@ -280,7 +583,12 @@ class _Context:
                     global_id=member_id,
                     ifc_class=member.is_a(),
                     name=getattr(member, "Name", None),
-                    deviation=self._deviation(member_measured, member_planned),
+                    deviation=self._deviation(
+                        member_measured,
+                        member_planned,
+                        planned_vertices=len(on_member.indices),
+                        reason="not found",
+                    ),
                     planned=member_planned,
                     measured=member_measured,
                     planned_loops=tuple(
@@ -311,7 +619,7 @@ class _Context:
             members=tuple(members),
         )
 
-    def _deviation(self, measured, planned, measured_all=None, planned_all=None):
+    def _deviation(self, measured, planned, *, planned_vertices, coverage=1.0, reason=None):
         return measure_deviation(
             measured,
             planned,
@@ -319,12 +627,28 @@ class _Context:
             registration_rms=self.registration.rms,
             capture_source=_source_name(self.capture),
             checked_at=self.checked_at,
-            measured_all=measured_all,
-            planned_all=planned_all,
+            planned_vertices=planned_vertices,
+            coverage=coverage,
+            reason=reason,
         )
 
     def _to_pixels(self, loop: np.ndarray) -> np.ndarray:
         return self.capture.intrinsics.project(self.registration.to_camera(loop))
+
+
+def _paired_coverage(loops: Sequence[np.ndarray], paired: np.ndarray) -> float:
+    """The share of the planned outline's length whose edges have both ends paired."""
+    seen = np.zeros(sum(len(loop) for loop in loops), bool)
+    seen[paired] = True
+    total = measured = 0.0
+    first = 0
+    for loop in loops:
+        lengths = np.linalg.norm(np.roll(loop, -1, axis=0) - loop, axis=1)
+        ends = seen[first : first + len(loop)]
+        total += float(lengths.sum())
+        measured += float(lengths[ends & np.roll(ends, -1)].sum())
+        first += len(loop)
+    return measured / total if total > 0 else 0.0
 
 
 def _frame_elements(model: Model) -> list:

@@ -46,23 +46,20 @@ def measure_deviation(
     planned_vertices: int | None = None,
     coverage: float | None = None,
     reason: str | None = None,
-    measured_all: np.ndarray | None = None,
-    planned_all: np.ndarray | None = None,
 ) -> Deviation:
     """The deviation of paired vertices: ``measured[i]`` is the as-built ``planned[i]``.
 
     measured, planned : (M, 3) float64, metres, project frame, the matched vertices only; the
     Hausdorff distance, mean and RMS are over them (a vertex the capture did not see is
     unmeasured, never guessed). planned_vertices : how many vertices the planned outline has
-    (default ``len(planned_all)``, else M). coverage : the share of the planned outline's
+    (default M). coverage : the share of the planned outline's
     length that was measured, 0–1 (default: the share of planned vertices matched). reason : why too little was seen, for the report
-    (occluded, out of view, not found). ``measured_all`` is not used: Hausdorff is over the
-    matched vertices only.
+    (occluded, out of view, not found).
     """
     measured = np.asarray(measured, np.float64).reshape(-1, 3)
     planned = np.asarray(planned, np.float64).reshape(-1, 3)
     if planned_vertices is None:
-        planned_vertices = len(planned_all) if planned_all is not None else len(planned)
+        planned_vertices = len(planned)
     distances = np.linalg.norm(measured - planned, axis=1)
     seen = len(distances) > 0
     return Deviation(

@@ -58,6 +58,10 @@ __all__ = [
     "face_polygon",
     "frame_face",
     "choose_side",
+    "visible_side",
+    "visible_face",
+    "member_face",
+    "faces_by_member",
     "frame_members",
     "ANGLE_TOL",
     "OFFSET_TOL",
@@ -336,13 +340,8 @@ def face_polygon(group: PlaneGroup) -> FacePolygon:
         (1, 0.75)
     """
     origin, axes = _plane_frame(group)
-    pieces = []
     try:
-        for face in group.faces:
-            rings = [(loop - origin) @ axes.T for loop in face.loops]
-            polygon = shapely.Polygon(rings[0], rings[1:])
-            pieces.append(shapely.make_valid(polygon) if not polygon.is_valid else polygon)
-        union = unite(pieces)
+        union = _flat_union(group.faces, origin, axes)
     except shapely.errors.GEOSException as error:  # GEOS refuses NaN/Inf and odd topologies
         raise ElementError(
             f"face_polygon: the faces of {', '.join(group.members)} cannot be united ({error}); "
@@ -371,6 +370,16 @@ def face_polygon(group: PlaneGroup) -> FacePolygon:
         members=group.members,
         group=group,
     )
+
+
+def _flat_union(faces: Sequence[PlanarFace], origin: np.ndarray, axes: np.ndarray):
+    """The union of faces projected into the 2-D frame (``origin``, ``axes``), metres."""
+    pieces = []
+    for face in faces:
+        rings = [(loop - origin) @ axes.T for loop in face.loops]
+        polygon = shapely.Polygon(rings[0], rings[1:])
+        pieces.append(shapely.make_valid(polygon) if not polygon.is_valid else polygon)
+    return unite(pieces)
 
 
 def unite(polygons: Sequence[shapely.Polygon]) -> shapely.Geometry:
@@ -450,6 +459,114 @@ def choose_side(
         if group.normal @ direction > 1e-9 * np.linalg.norm(direction):
             return index
     raise ElementError(f"no face points {label} {vector.tolist()}.")
+
+
+def visible_side(groups: Sequence[PlaneGroup], *, seen_from: np.ndarray) -> int:
+    """The index in ``groups`` of the side a camera at ``seen_from`` actually sees.
+
+    :func:`choose_side` takes the largest group facing the camera; but a sheathed wall's
+    largest face can lie behind its other sheet (both face the camera, one hides the other).
+    Here each facing group's polygon loses what the parallel facing groups nearer the camera
+    cover (projected along its normal), and the group with the most left wins; ties go to
+    the larger group. ``seen_from``: (3,) metres, project frame.
+
+    Example: two parallel sheets, the larger one behind the smaller one.
+
+        >>> import numpy as np
+        >>> sheet = lambda y, size: np.array([[0, y, 0], [size, y, 0], [size, y, size],
+        ...                                   [0, y, size]], dtype=float)
+        >>> back, front = sheet(0.1, 2.0), sheet(0.0, 1.9)  # the camera is at y = -3
+        >>> groups = group_faces([("back", (back,)), ("front", (front,))])
+        >>> [g.members for g in groups], visible_side(groups, seen_from=np.array([1, -3.0, 1]))
+        ([('back',), ('front',)], 1)
+    """
+    eye = np.asarray(seen_from, dtype=float).reshape(3)
+    facing = []
+    for index, group in enumerate(groups):
+        direction = eye - group.centre
+        if group.normal @ direction > 1e-9 * np.linalg.norm(direction):
+            facing.append(index)
+    if not facing:
+        raise ElementError(f"no face points seen_from {eye.tolist()}.")
+    largest = groups[facing[0]].area
+    candidates = [i for i in facing if groups[i].area >= VISIBLE_SHARE * largest]
+    best, best_area = candidates[0], -1.0
+    for index in candidates:
+        area = _uncovered_area(groups[index], [groups[j] for j in facing if j != index], eye)
+        if area > best_area * (1.0 + 1e-9):
+            best, best_area = index, area
+    return best
+
+
+#: Facing groups smaller than this share of the largest are not candidates for the seen side.
+VISIBLE_SHARE = 0.25
+
+
+def _uncovered_area(group: PlaneGroup, others: Sequence[PlaneGroup], eye: np.ndarray) -> float:
+    """The area of ``group`` not covered by the parallel ``others`` nearer ``eye``."""
+    origin, axes = _plane_frame(group)
+    distance = float(group.normal @ eye + group.d)
+
+    own = _flat_union(group.faces, origin, axes)
+    nearer = [
+        face
+        for other in others
+        if other.normal @ group.normal > math.cos(math.radians(5.0))
+        and float(other.normal @ eye + other.d) < distance - 1e-3
+        for face in other.faces
+    ]
+    if not nearer:
+        return float(own.area)
+    return float(own.difference(_flat_union(nearer, origin, axes)).area)
+
+
+def visible_face(
+    model, element, *, seen_from: np.ndarray, groups: Sequence[PlaneGroup] | None = None
+) -> FacePolygon:
+    """The face of ``element`` a camera at ``seen_from`` (metres, project frame) sees
+    (:func:`visible_side`), as a :class:`FacePolygon`; ``groups`` are its
+    :func:`planar_faces` when the caller has them."""
+    groups = planar_faces(model, element) if groups is None else groups
+    try:
+        index = visible_side(groups, seen_from=seen_from)
+    except ElementError as error:
+        element = _entity(model, element)
+        raise ElementError(f"{model.path.name}: {element.GlobalId}: {error}") from None
+    return face_polygon(groups[index])
+
+
+def faces_by_member(model, element) -> tuple[list[PlaneGroup], dict[str, list[PlaneGroup]]]:
+    """:func:`planar_faces` of ``element`` and of each of its members, from one trace:
+    (the element's plane groups, member GlobalId → that member's plane groups)."""
+    element = _entity(model, element)
+    faces = _member_faces(model, element)
+    if not faces:
+        raise ElementError(
+            f"{model.path.name}: {element.is_a()} {element.GlobalId} has no members with a "
+            "body; expected an element or assembly with planar faces."
+        )
+    groups = group_faces(faces)
+    if not groups:
+        raise ElementError(
+            f"{model.path.name}: {element.is_a()} {element.GlobalId} has no planar faces."
+        )
+    members: dict[str, list] = {}
+    for global_id, loops in faces:
+        members.setdefault(global_id, []).append((global_id, loops))
+    return groups, {global_id: group_faces(own) for global_id, own in members.items()}
+
+
+def member_face(groups: Sequence[PlaneGroup], normal: np.ndarray) -> FacePolygon | None:
+    """A member's own face parallel to a frame's seen side of outward ``normal``: of the
+    member's plane ``groups``, the one whose normal is closest to it; None when no face of it
+    looks that way. What :mod:`fv_bim.simulate` draws of a member, and where
+    :mod:`fv_bim.check` measures a member that is not in its frame's plane."""
+    if not groups:
+        return None
+    best = max(groups, key=lambda group: float(group.normal @ normal))
+    if best.normal @ normal <= 0:
+        return None
+    return face_polygon(best)
 
 
 def frame_face(

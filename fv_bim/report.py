@@ -108,6 +108,7 @@ def format_run(run: CheckRun) -> str:
     lines = [
         f"registration: {len(reg.residuals) - len(reg.rejected)} stakes, rms {1000 * reg.rms:.1f} mm"
         + (f", rejected {', '.join(reg.rejected)}" if reg.rejected else ""),
+        *([f"noise model: {run.noise}"] if run.noise else []),
         "",
         f"{'element':<44} {'Hausdorff':>9} {'mean':>6} {'RMS':>6} {'offset x, y, z (mm)':>22}  "
         f"within {tol_mm:g} mm",

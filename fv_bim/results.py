@@ -272,6 +272,8 @@ class ElementCheck:
 class CheckRun:
     """A whole ``fv check``: inputs, registration, the filtered depth and the element checks.
 
+    noise : which noise model the capture was measured with, and why (a sentence).
+
     depth : (H, W) float64, metres, NaN = no data (the filtered capture, for pictures).
     """
 
@@ -282,6 +284,7 @@ class CheckRun:
     elements: tuple[ElementCheck, ...]
     tolerance: float
     checked_at: datetime.datetime
+    noise: str = ""
 
     @property
     def all_checks(self) -> tuple[ElementCheck, ...]:

@@ -237,3 +237,29 @@ def test_an_element_named_twice_is_checked_once(tmp_path, capsys):
     args.insert(at + 1, MANIFEST["square_ok"]["element"])
     assert cli.main(args) == 0
     assert capsys.readouterr().out.count("IfcElementAssembly square frame") == 1
+
+
+def test_the_pset_says_how_much_of_the_frame_was_measured(square_run):
+    _, run = square_run
+    deviation = run.elements[0].deviation
+    assert deviation.verdict == "PASS" and deviation.coverage > 0.95
+    assert deviation.matched_vertices == deviation.planned_vertices == 8
+
+
+def test_corners_hidden_by_a_board_in_front_are_unmeasured_never_guessed(square_run):
+    model, run = square_run
+    entry = MANIFEST["square_ok"]
+    capture = load_capture(CAPTURES / entry["capture"])
+    outer = run.elements[0].planned_px[0]
+    cut = int(outer[:, 0].max() - 0.3 * np.ptp(outer[:, 0]))
+    depth = run.depth.copy()
+    depth[:, cut:] = np.nanmin(depth) - 0.3  # a board 0.3 m in front hides the right side
+    hidden = check_capture(
+        model, capture, run.registration, elements=[entry["element"]], depth=depth
+    )
+    frame = hidden.elements[0]
+    assert frame.deviation.matched_vertices < frame.deviation.planned_vertices
+    assert frame.deviation.coverage < 0.95
+    seen = np.vstack(frame.measured_px)
+    assert (seen[:, 0] < cut).all()  # no corner placed on the board's edge
+    assert frame.deviation.hausdorff < 0.006  # what was seen is still where it was built

@@ -348,7 +348,6 @@ def test_hausdorff_is_over_the_matched_vertices_only():
         capture_source="scan.npz",
         checked_at=WHEN,
         planned_vertices=4,
-        measured_all=np.vstack([measured, [[5.0, 0, 0]]]),  # a stray outline corner
     )
     assert dev.hausdorff == pytest.approx(0.003) and dev.verdict == "PASS"
     assert (dev.matched_vertices, dev.planned_vertices, dev.coverage) == (3, 4, 0.75)

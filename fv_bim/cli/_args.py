@@ -79,9 +79,9 @@ def add_out_option(
         target.add_argument(alias, dest="out", metavar=metavar, help=argparse.SUPPRESS)
 
 
-def add_sensor_options(parser: argparse.ArgumentParser) -> None:
-    """``--sensor NAME`` (the noise model) and ``--strict`` (refuse a region that is not one
-    plane), shared by the commands that grow planes."""
+def add_sensor_options(parser: argparse.ArgumentParser, *, strict: bool = True) -> None:
+    """``--sensor NAME`` (the noise model) and, with ``strict``, ``--strict`` (refuse a region
+    that is not one plane), shared by the commands that grow planes."""
     parser.add_argument(
         "--sensor",
         metavar="NAME",
@@ -89,6 +89,8 @@ def add_sensor_options(parser: argparse.ArgumentParser) -> None:
         "'Azure Kinect', 'Kinect v1'); default: the capture's device, else estimated from "
         "the capture",
     )
+    if not strict:
+        return
     parser.add_argument(
         "--strict",
         action="store_true",

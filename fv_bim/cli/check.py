@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._args import add_out_option, parse_seed
+from ._args import add_out_option, add_sensor_options, parse_seed
 
 HELP = "check frames in a capture against the plan and write the deviation into a new IFC"
 
@@ -53,6 +53,7 @@ def add_parser(subparsers) -> None:
     add_out_option(parser, metavar="OUT.ifc", help="the new IFC with the deviations")
     parser.add_argument("--report", metavar="R.json", help="write the JSON report")
     parser.add_argument("--html", metavar="R.html", help="write the HTML report")
+    add_sensor_options(parser, strict=False)
     parser.set_defaults(func=run)
 
 
@@ -86,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         seeds=seeds,
         tolerance=tolerance,
         similarity=args.similarity,
+        sensor=args.sensor,
     )
     write_outputs(model, run_, out=args.out, report=args.report, html=args.html, inputs=inputs)
     print(format_run(run_))
