@@ -429,9 +429,10 @@ def choose_side(
 ) -> int:
     """The index in ``groups`` (largest first) of the side a camera sees.
 
-    ``toward``: (3,) direction from the frame to the camera, project frame (any length);
-    ``seen_from``: (3,) the camera's position, metres, project frame. The first (largest)
-    group whose outward normal points to the camera is chosen; with neither, group 0.
+    ``toward``: (3,) direction from the frame to the camera, project frame (any length): the
+    first (largest) group whose outward normal points that way is chosen. ``seen_from``: (3,)
+    the camera's position, metres, project frame: the side that camera actually sees
+    (:func:`visible_side`). With neither, group 0.
 
     Example:
         >>> import numpy as np
@@ -451,12 +452,10 @@ def choose_side(
         raise FvError(f"{label} must be 3 finite numbers, got {given!r}.")
     if toward is not None and not vector.any():
         raise FvError(f"toward must be a non-zero direction, got {given!r}.")
+    if seen_from is not None:
+        return visible_side(groups, seen_from=vector)
     for index, group in enumerate(groups):
-        if toward is not None:
-            direction = vector
-        else:
-            direction = vector - np.vstack([f.loops[0] for f in group.faces]).mean(axis=0)
-        if group.normal @ direction > 1e-9 * np.linalg.norm(direction):
+        if group.normal @ vector > 1e-9 * np.linalg.norm(vector):
             return index
     raise ElementError(f"no face points {label} {vector.tolist()}.")
 
