@@ -14,15 +14,14 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 import sys
-import time
 import warnings
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from test_real_frames import FRAMES, SURFACES  # noqa: E402
+from timing import median_ms  # noqa: E402
 
 from fv_vision.capture import load_capture  # noqa: E402
 from fv_vision.errors import FvError, FvWarning  # noqa: E402
@@ -32,15 +31,6 @@ from fv_vision.plane import grow_plane  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 OLD = OutlineOptions(edge_sigmas=0.0)
-
-
-def _median_ms(function, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(1000 * (time.perf_counter() - start))
-    return statistics.median(times)
 
 
 def measure(repeats: int) -> list[dict]:
@@ -56,7 +46,7 @@ def measure(repeats: int) -> list[dict]:
         try:
             old = extract_outline(region, cam, options=OLD)
             old_counts = (len(old.outer), len(old.holes))
-            old_ms = _median_ms(
+            old_ms = median_ms(
                 lambda r=region, cam=cam: extract_outline(r, cam, options=OLD), repeats
             )
         except FvError:
@@ -72,18 +62,16 @@ def measure(repeats: int) -> list[dict]:
                 "corners_old": old_counts[0],
                 "holes_old": old_counts[1],
                 "rms_mm": 1000 * region.rms,
-                "time_ms": _median_ms(
+                "time_ms": median_ms(
                     lambda s=seed, depth=depth, cam=cam: extract_outline(
                         grow_plane(depth, cam, s), cam
                     ),
                     repeats,
                 ),
-                "grow_ms": _median_ms(
+                "grow_ms": median_ms(
                     lambda s=seed, depth=depth, cam=cam: grow_plane(depth, cam, s), repeats
                 ),
-                "outline_ms": _median_ms(
-                    lambda r=region, cam=cam: extract_outline(r, cam), repeats
-                ),
+                "outline_ms": median_ms(lambda r=region, cam=cam: extract_outline(r, cam), repeats),
                 "outline_old_ms": old_ms,
             }
         )

@@ -19,12 +19,12 @@ import argparse
 import json
 import platform
 import statistics
-import time
 from functools import partial
 from pathlib import Path
 
 import cv2
 import numpy as np
+from timing import median_ms
 
 from fv_vision import sim
 from fv_vision.extract import extract_frame
@@ -82,15 +82,6 @@ def accuracy(trials: int) -> list[dict]:
     return rows
 
 
-def _median_ms(function, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(1000 * (time.perf_counter() - start))
-    return statistics.median(times)
-
-
 def stud_wall(width: float = 1.2, height: float = 2.4, studs: int = 4) -> sim.FrameShape:
     """A timber stud wall: 38 x 89 mm studs and plates, seen on their 38 mm faces."""
     face = 0.038
@@ -142,17 +133,17 @@ def speed(repeats: int) -> list[dict]:
                 "size": f"{width}x{height}",
                 "distance_m": distance,
                 "pixels": region.pixels,
-                "grow_ms": _median_ms(partial(grow_plane, depth, intrinsics, seed), repeats),
-                "outline_ms": _median_ms(partial(extract_outline, region, intrinsics), repeats),
+                "grow_ms": median_ms(partial(grow_plane, depth, intrinsics, seed), repeats),
+                "outline_ms": median_ms(partial(extract_outline, region, intrinsics), repeats),
                 # A peer measured in the same run: one labelling of the image's valid pixels.
-                "opencv_components_ms": _median_ms(
+                "opencv_components_ms": median_ms(
                     partial(cv2.connectedComponentsWithStats, valid, connectivity=8), repeats
                 ),
                 "frames": capture.frames,
             }
             row["grow_outline_ms"] = row["grow_ms"] + row["outline_ms"]
             if width == 848:
-                row["capture_ms"] = _median_ms(
+                row["capture_ms"] = median_ms(
                     partial(extract_frame, capture, seed), max(3, repeats // 5)
                 )
                 row.update(_open3d_ms(depth, intrinsics, repeats))
@@ -173,7 +164,7 @@ def _open3d_ms(depth: np.ndarray, intrinsics, repeats: int) -> dict:
     def ransac():
         cloud.segment_plane(distance_threshold=threshold, ransac_n=3, num_iterations=1000)
 
-    return {"open3d_ms": _median_ms(ransac, max(3, repeats // 5)), "open3d_points": len(points)}
+    return {"open3d_ms": median_ms(ransac, max(3, repeats // 5)), "open3d_points": len(points)}
 
 
 def main() -> None:
