@@ -372,27 +372,20 @@ class _Context:
     ) -> ElementCheck:
         matched = guided.matched
         measured_loops, measured_px = guided.loops_seen()
-        return ElementCheck(
-            global_id=element.GlobalId,
-            ifc_class=element.is_a(),
-            name=getattr(element, "Name", None),
-            deviation=self._deviation(
-                guided.measured[matched],
-                guided.planned[matched],
-                planned_vertices=len(matched),
-                coverage=guided.coverage,
-                reason=guided.reason,
-            ),
-            planned=guided.planned[matched],
-            measured=guided.measured[matched],
+        return self._record(
+            element,
+            face,
+            guided.measured[matched],
+            guided.planned[matched],
+            planned_vertices=len(matched),
+            coverage=guided.coverage,
+            reason=guided.reason,
             planned_loops=guided.planned_loops,
             measured_loops=measured_loops,
             planned_px=tuple(self._to_pixels(loop) for loop in guided.planned_loops),
             measured_px=measured_px,
             seed=tuple(region.seed),
             region=region.mask,
-            face_origin=face.origin,
-            face_axes=face.axes,
             members=tuple(members),
         )
 
@@ -432,22 +425,15 @@ class _Context:
         displacement = guided.measured[share.indices] - member_planned
         member_measured = member_planned + share.displacement(displacement)
         coverage, reason = self._member_coverage(face, guided, own_loops)
-        return ElementCheck(
-            global_id=member.GlobalId,
-            ifc_class=member.is_a(),
-            name=getattr(member, "Name", None),
-            deviation=self._deviation(
-                member_measured,
-                member_planned,
-                planned_vertices=len(on_member.indices),
-                coverage=coverage,
-                reason=reason,
-            ),
-            planned=member_planned,
-            measured=member_measured,
+        return self._record(
+            member,
+            face,
+            member_measured,
+            member_planned,
+            planned_vertices=len(on_member.indices),
+            coverage=coverage,
+            reason=reason,
             planned_loops=own_loops,
-            face_origin=face.origin,
-            face_axes=face.axes,
         )
 
     def _member_coverage(self, face: FacePolygon, guided: GuidedFace, own_loops):
@@ -517,22 +503,16 @@ class _Context:
 
     def _member_not_measured(self, member, own: FacePolygon, reason: str) -> ElementCheck:
         loops = (own.outer, *own.holes)
-        return ElementCheck(
-            global_id=member.GlobalId,
-            ifc_class=member.is_a(),
-            name=getattr(member, "Name", None),
-            deviation=self._deviation(
-                np.zeros((0, 3)),
-                np.zeros((0, 3)),
-                planned_vertices=sum(len(loop) for loop in loops),
-                coverage=0.0,
-                reason=reason,
-            ),
-            planned=np.zeros((0, 3)),
-            measured=np.zeros((0, 3)),
+        nothing = np.zeros((0, 3))
+        return self._record(
+            member,
+            own,
+            nothing,
+            nothing,
+            planned_vertices=sum(len(loop) for loop in loops),
+            coverage=0.0,
+            reason=reason,
             planned_loops=loops,
-            face_origin=own.origin,
-            face_axes=own.axes,
         )
 
     # --- the data-driven outline (checks from seeds) ---------------------------------------
@@ -558,13 +538,6 @@ class _Context:
         measured = np.vstack(loops)
         gate = match_gate(self.tolerance, self.registration.rms)
         pairs = pair_vertices(measured, planned, gate=gate)
-        deviation = self._deviation(
-            pairs.measured,
-            pairs.planned,
-            planned_vertices=len(planned),
-            coverage=_paired_coverage(planned_loops, pairs.planned_index),
-            reason="not found",
-        )
         members = []
         displacement = pairs.measured - pairs.planned
         for member_id, on_member in member_vertices(face, planned).items():
@@ -579,48 +552,54 @@ class _Context:
             member_measured = member_planned + share.displacement(displacement[chosen])
             member = self.model.by_guid(member_id)
             members.append(
-                ElementCheck(
-                    global_id=member_id,
-                    ifc_class=member.is_a(),
-                    name=getattr(member, "Name", None),
-                    deviation=self._deviation(
-                        member_measured,
-                        member_planned,
-                        planned_vertices=len(on_member.indices),
-                        reason="not found",
-                    ),
-                    planned=member_planned,
-                    measured=member_measured,
+                self._record(
+                    member,
+                    face,
+                    member_measured,
+                    member_planned,
+                    planned_vertices=len(on_member.indices),
+                    reason="not found",
                     planned_loops=tuple(
                         next(f.loops for f in face.group.faces if f.member == member_id)
                     ),
                     seed=extraction.outline.seed,
                     region=extraction.region.mask,
-                    face_origin=face.origin,
-                    face_axes=face.axes,
                 )
             )
         outline = extraction.outline
-        return ElementCheck(
-            global_id=element.GlobalId,
-            ifc_class=element.is_a(),
-            name=getattr(element, "Name", None),
-            deviation=deviation,
-            planned=pairs.planned,
-            measured=pairs.measured,
+        return self._record(
+            element,
+            face,
+            pairs.measured,
+            pairs.planned,
+            planned_vertices=len(planned),
+            coverage=_paired_coverage(planned_loops, pairs.planned_index),
+            reason="not found",
             planned_loops=tuple(planned_loops),
             measured_loops=tuple(loops),
             planned_px=tuple(self._to_pixels(loop) for loop in planned_loops),
             measured_px=(outline.outer_px, *outline.holes_px),
             seed=outline.seed,
             region=extraction.region.mask,
-            face_origin=face.origin,
-            face_axes=face.axes,
             members=tuple(members),
         )
 
-    def _deviation(self, measured, planned, *, planned_vertices, coverage=1.0, reason=None):
-        return measure_deviation(
+    def _record(
+        self,
+        entity,
+        face: FacePolygon,
+        measured,
+        planned,
+        *,
+        planned_vertices,
+        coverage=None,
+        reason=None,
+        **drawn,
+    ) -> ElementCheck:
+        """The check of ``entity`` from its matched vertices (``measured[i]`` is the as-built
+        ``planned[i]``), drawn in ``face``'s frame; ``drawn`` are the other ElementCheck
+        fields (loops, pixels, seed, region, members)."""
+        deviation = measure_deviation(
             measured,
             planned,
             tolerance=self.tolerance,
@@ -630,6 +609,17 @@ class _Context:
             planned_vertices=planned_vertices,
             coverage=coverage,
             reason=reason,
+        )
+        return ElementCheck(
+            global_id=entity.GlobalId,
+            ifc_class=entity.is_a(),
+            name=getattr(entity, "Name", None),
+            deviation=deviation,
+            planned=planned,
+            measured=measured,
+            face_origin=face.origin,
+            face_axes=face.axes,
+            **drawn,
         )
 
     def _to_pixels(self, loop: np.ndarray) -> np.ndarray:
