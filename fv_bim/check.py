@@ -176,8 +176,8 @@ def check_files(
     tolerance = check_tolerance(tolerance)
     model = open_model(model_path)
     capture = load_capture(capture_path)
-    noise = noise_model(capture, sensor=sensor)
-    depth = filter_capture(capture, sensor=noise[0])
+    model_of_noise, why = noise_model(capture, sensor=sensor)
+    depth = filter_capture(capture, sensor=model_of_noise)
     registration = register_capture(
         model,
         capture,
@@ -195,9 +195,9 @@ def check_files(
         seeds=seeds,
         tolerance=tolerance,
         depth=depth,
-        sensor=noise[0],
+        sensor=model_of_noise,
     )
-    return model, dataclasses.replace(run, noise=noise[1])
+    return model, dataclasses.replace(run, noise=why)
 
 
 def write_outputs(
