@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -40,3 +41,10 @@ def d435_bag() -> Path:
 def ifc_dir() -> Path:
     """The folder of real IFC exports."""
     return shared_data("ifc")
+
+
+# Property tests draw the same examples on every run and every machine, so CI cannot fail on
+# an example a previous run never met (a failing example found while developing is kept as an
+# explicit test, or noted on its issue).
+settings.register_profile("reproducible", derandomize=True, database=None)
+settings.load_profile("reproducible")
