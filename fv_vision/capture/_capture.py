@@ -25,6 +25,9 @@ class Capture:
     depth_scale : metres per depth unit (0.001 for D4xx).
     intrinsics : the depth stream's :class:`~fv_vision.camera.Intrinsics` (size W x H).
     color : optional (H, W, 3) uint8 RGB, aligned to depth.
+    ir : optional (M, H, W) uint8, the left infrared image, pixel-aligned with depth (D4xx),
+        taken with the emitter off where the capture could (stake markers are found in it);
+        M frames, not necessarily as many as the depth frames.
     timestamps : optional (N,) float64, milliseconds.
     device : the camera's name when known (``"Intel RealSense D435"``), which sets the noise model.
     source : where it came from (a path), for messages.
@@ -34,6 +37,7 @@ class Capture:
     depth_scale: float
     intrinsics: Intrinsics
     color: np.ndarray | None = None
+    ir: np.ndarray | None = None
     timestamps: np.ndarray | None = None
     device: str | None = None
     source: str = ""
@@ -70,6 +74,18 @@ class Capture:
             raise CaptureError(
                 f"{name}: color is {self.color.dtype} {self.color.shape}; expected uint8 "
                 f"{(*depth.shape[1:], 3)} aligned to depth."
+            )
+        if self.ir is not None and (
+            not isinstance(self.ir, np.ndarray)
+            or self.ir.dtype != np.uint8
+            or self.ir.ndim != 3
+            or self.ir.shape[0] == 0
+            or self.ir.shape[1:] != depth.shape[1:]
+        ):
+            raise CaptureError(
+                f"{name}: ir is {getattr(self.ir, 'dtype', type(self.ir).__name__)} "
+                f"{getattr(self.ir, 'shape', '?')}; expected uint8 (M, {depth.shape[1]}, "
+                f"{depth.shape[2]}), pixel-aligned with depth."
             )
         if self.timestamps is not None and np.shape(self.timestamps) != (depth.shape[0],):
             raise CaptureError(

@@ -51,6 +51,15 @@ def load_npz(path: Path, limit: int | None) -> Capture:
                 f"{path}: key 'color' is {color.dtype} {color.shape}; expected uint8 "
                 f"{(height, width, 3)} aligned to depth."
             )
+    ir = None
+    if "ir" in arrays:
+        ir = arrays["ir"]
+        if ir.dtype != np.uint8 or ir.ndim not in (2, 3) or ir.shape[-2:] != (height, width):
+            raise CaptureError(
+                f"{path}: key 'ir' is {ir.dtype} {ir.shape}; expected uint8 (N, {height}, "
+                f"{width}) or ({height}, {width}), pixel-aligned with depth."
+            )
+        ir = np.ascontiguousarray(ir[np.newaxis] if ir.ndim == 2 else ir)
     timestamps = None
     if "timestamps" in arrays:
         timestamps = _npz_numeric(
@@ -62,6 +71,7 @@ def load_npz(path: Path, limit: int | None) -> Capture:
         depth_scale=scalars["depth_scale"],
         intrinsics=cam,
         color=color,
+        ir=ir,
         timestamps=None if timestamps is None else timestamps[frames],
         device=_npz_text(arrays, path, "device"),
         source=str(path),
@@ -112,6 +122,8 @@ def write_npz(capture: Capture, tmp: Path) -> None:
     }
     if capture.color is not None:
         arrays["color"] = capture.color
+    if capture.ir is not None:
+        arrays["ir"] = capture.ir
     if capture.timestamps is not None:
         arrays["timestamps"] = np.asarray(capture.timestamps, np.float64)
     if capture.device is not None:
