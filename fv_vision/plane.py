@@ -246,6 +246,7 @@ class _Start:
     normal: np.ndarray
     offset: float
     scale: float  # the noise scale, one-frame sigmas
+    seed_plane: tuple[np.ndarray, float]  # the seed window's (normal, d), before the coarse pass
 
 
 def _start(
@@ -253,6 +254,7 @@ def _start(
 ) -> _Start:
     """The seed window's plane, refined and bounded by the coarse pass."""
     normal, offset, measured = _fit_seed_window(image, seed, k)
+    seed_plane = normal, offset
     scale = _clamp_noise(measured) if noise is None else float(noise)
     # The seed window's plane is only good near the seed: the coarse pass takes at least the
     # one-frame sigma, so that a refit on a large region replaces it.
@@ -261,7 +263,7 @@ def _start(
     )
     if noise is None:
         scale = _clamp_noise(max(measured, spread))
-    return _Start(coarse, factor, normal, offset, scale)
+    return _Start(coarse, factor, normal, offset, scale, seed_plane)
 
 
 def _grow_at_radius(
@@ -289,10 +291,17 @@ def _grow_at_radius(
     margin = start.factor + 2 * image.reach + gap + 2
     box = _bounding_box(start.coarse, start.factor, seed, margin)
     scene = image.crop(box)
-    grown = _grow(scene, seed, start.normal, start.offset, settings)
+    grown = _grow_from_start(scene, seed, start, settings)
     if grown is not None and scene is not image and scene.cut(grown[0], gap + 1):
-        scene = image  # the region reached the box's side: grow again over the whole image
-        grown = _grow(scene, seed, start.normal, start.offset, settings)
+        # The region reached the box's side: grow on over the whole image, from the plane
+        # and noise the box's region settled on (or, when that plane has left the seed,
+        # from the start again).
+        scene = image
+        _, normal, offset, scale = grown
+        steady = dataclasses.replace(settings, scale=scale, loose_first=False)
+        grown = _grow(scene, seed, normal, offset, steady) or _grow_from_start(
+            scene, seed, start, settings
+        )
     if grown is None or not grown[0].any():
         raise RegionError(
             f"seed ({seed[0]}, {seed[1]}): no plane grows from it; pick a pixel inside a flat "
@@ -311,6 +320,15 @@ def _grow_at_radius(
         pixels=int(mask.sum()),
         touches_border=touches,
         noise=scale,
+    )
+
+
+def _grow_from_start(scene: _DepthView, seed, start: _Start, settings: _Growth):
+    """:func:`_grow` from the coarse pass's plane, or, when that plane has left the seed
+    (a coarse region that crept over a bent wall turned it by degrees), from the seed
+    window's."""
+    return _grow(scene, seed, start.normal, start.offset, settings) or _grow(
+        scene, seed, *start.seed_plane, settings
     )
 
 
@@ -350,10 +368,16 @@ def _grow(
             mask = grown  # settled: the plane fitted to the last region stands
             break
         mask = grown
+        before = normal, offset
         normal, offset, _ = scene.fit(mask, at_most=_STEERING_POINTS)
         if settings.adapt:
             # The full-size region can show more noise than the coarse one (a wall's far end).
             scale = _clamp_noise(max(scale, scene.noise_scale(mask, normal, offset)))
+        if iteration > 0 and scene.plane_shift(mask, before, (normal, offset)) < _STEADY * sigmas:
+            # The refit moved the plane by a small share of the band it takes pixels in,
+            # anywhere on the region: the next pass would differ only at the band's edges
+            # (a grazing floor creeps on by a few per cent a pass, for ten passes).
+            break
     if mask is None:
         return None
     on_plane = scene.on_plane(normal, offset, settings.k * scale)
@@ -386,7 +410,7 @@ def planarity(
     points = intrinsics.deproject(cols.astype(float), rows.astype(float), z)
     across = _apply(points, region.normal)
     # A depth error moves a point along its ray: its share across the plane counts.
-    sigma = np.asarray(sensor.depth_rms(z, intrinsics.fx)) * np.abs(across / z)
+    sigma = _one_frame_sigma(sensor, z, intrinsics.fx) * np.abs(across / z)
     residual = (across + region.d) / sigma
     # Two planes ``g`` apart, a crease or a curve of that size leave at least about 0.29 g
     # (a ramp's RMS, g / sqrt(12)) about one plane: residuals quieter than a quarter of the
@@ -410,6 +434,20 @@ def planarity(
         typical = float(np.median(sigma))
         return f"it curves by {1000 * sag * typical:.0f} mm over {length:.2f} m"
     return None
+
+
+def _one_frame_sigma(sensor, z: np.ndarray, fx: float) -> np.ndarray:
+    """One frame's depth noise, metres, at depths ``z`` (metres, any float array): the
+    sensor's law, with the rounding to whole depth units (1 mm on a D4xx) beside it, which
+    a near surface's law falls below (0.1 mm at 0.3 m for a D455; a grazing floor runs from
+    there to metres away)."""
+    law = np.asarray(sensor.depth_rms(z, fx), z.dtype)
+    return np.sqrt(law * law + z.dtype.type(_DEPTH_UNIT**2 / 12.0))
+
+
+# The depth unit of the captures, metres (librealsense's default for D4xx; a depth image in
+# metres has lost it).
+_DEPTH_UNIT = 0.001
 
 
 def _design(planar: np.ndarray, quadratic: bool) -> np.ndarray:
@@ -655,14 +693,16 @@ class _DepthView:
     ) -> _DepthView:
         rays, ray_x, ray_y = _rays(intrinsics)
         depth32 = z.astype(np.float32)
-        # StereoSensor's noise is quadratic in depth, so sigma / z is linear in it.
-        per_metre = np.float32(sensor.depth_rms(1.0, intrinsics.fx))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            relative = (_one_frame_sigma(sensor, depth32, intrinsics.fx) / depth32).astype(
+                np.float32
+            )
         return cls(
             depth32=depth32,
             valid=np.isfinite(depth32),
             ray_x=ray_x,
             ray_y=ray_y,
-            relative=per_metre * depth32,
+            relative=relative,
             image_depth=z,
             image_rays=rays,
             intrinsics=intrinsics,
@@ -787,6 +827,15 @@ class _DepthView:
         if at_most is not None and len(index) > at_most:
             index = index[:: -(-len(index) // at_most)]
         return _fit_columns(self.columns(index))
+
+    def plane_shift(self, mask: np.ndarray, first, second) -> float:
+        """How far two planes (normal, d) lie apart over the region, in one-frame sigmas:
+        the largest difference of their depths along the rays of an even sample of the
+        region's pixels, over the sensor's sigma there."""
+        index = np.flatnonzero(mask)
+        index = index[:: max(1, len(index) // _SHIFT_POINTS)]
+        apart = self.relative_error(*first, index) - self.relative_error(*second, index)
+        return float(np.max(np.abs(apart) / self.relative.take(index)))
 
     def noise_scale(self, mask: np.ndarray, normal: np.ndarray, offset: float) -> float:
         """The spread of the region's depth residuals in one-frame sigmas (robust RMS)."""
@@ -1067,6 +1116,11 @@ _REUSE_FACING_COS = math.cos(math.radians(1.0))
 # is cheap and its plane seeds every full-size pass, so it runs to 0.2 %.
 _SETTLED = 0.005
 _SETTLED_COARSE = 0.002
+
+# A pass is steady when its refit moves the plane by less than this share of the depth band
+# it takes pixels in, anywhere on the region (judged on about _SHIFT_POINTS of its pixels).
+_STEADY = 0.1
+_SHIFT_POINTS = 2000
 
 # Points a refit during growth takes at most; the region's final plane is fitted to all.
 _STEERING_POINTS = 8000

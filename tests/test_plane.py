@@ -304,6 +304,35 @@ def test_real_corner_walls_give_one_region_each(corner):
     assert 80.0 < angle_deg(left.normal, right.normal) < 90.0
 
 
+def test_a_near_grazing_floor_in_whole_millimetres_grows_whole():
+    # 12 cm above a floor, looking 20° down: the floor runs from 0.3 m to metres away. Near,
+    # the D435's law gives a twentieth of a millimetre, below the 1 mm depth unit: the
+    # thresholds take the rounding into account, or the growth breaks up on its steps.
+    cam = Intrinsics(width=320, height=240, fx=300.0, fy=300.0, ppx=160.0, ppy=120.0)
+    tilt = np.radians(20)
+    depth = plane_depth(cam, [0.0, -np.cos(tilt), -np.sin(tilt)], 0.12)
+    depth[~((depth > 0) & (depth < 3.0))] = np.nan
+    noisy = depth + np.random.default_rng(0).normal(0.0, 0.0008, depth.shape)
+    rounded = np.round(noisy * 1000) / 1000
+    region = grow_quietly(rounded, cam, (160, 230), sensor=D435)
+    assert region.pixels >= 0.97 * np.isfinite(depth).sum()
+    assert angle_deg(region.normal, [0.0, -np.cos(tilt), -np.sin(tilt)]) < 0.5
+
+
+@pytest.mark.parametrize("seed", [(498, 240), (500, 240), (502, 240)])
+def test_seeds_on_the_real_near_wall_grow_a_region_on_it(corner, seed):
+    # The near wall, seen at about 80° from its normal, bends under the D435's noise: the
+    # coarse region's plane turned 8° from the seed's and left the seed off its band (a
+    # refusal). Still open: the region from (500, 240) is the wall above the seed's row only
+    # (32,000 pixels; 110,000 from its neighbours).
+    capture, depth = corner
+    region = grow_quietly(depth, capture.intrinsics, seed, sensor=D435)
+    u, v = seed
+    assert region.pixels > 20_000
+    assert region.mask[v - 5 : v + 6, u - 5 : u + 6].any()  # within the seed's snap radius
+    assert angle_deg(region.normal, [-0.981, 0.023, -0.192]) < 3.0
+
+
 # --- not one plane --------------------------------------------------------------------------
 
 RIDGE_CAM = sim.d455_intrinsics(424, 240)

@@ -24,7 +24,8 @@ from fv_vision.plane import grow_plane
 FRAMES = "depth/realsense_d4xx_box_floor"
 
 # (frame, seed (u, v), surface, kind, most corners): a box face has 4 corners, 5 where one
-# is hidden; a wall or floor a handful.
+# is hidden; a wall or floor a handful, more where its far edge runs along the things that
+# stand on it (f7's floor reaches the chair's legs, two boxes and a tub: 14).
 SURFACES = (
     ("f1", (300, 300), "Instant Pot box, front face (cut by the boxes before it)", "box", 5),
     ("f4", (290, 200), "Instant Pot box, right face (bag on top)", "box", 5),
@@ -32,7 +33,7 @@ SURFACES = (
     ("f9", (30, 250), "tall box at the left, face (cut by the image border)", "box", 5),
     ("f1", (300, 460), "floor before the boxes (grazing)", "floor", 8),
     ("f4", (320, 420), "floor (grazing, to the image border)", "floor", 12),
-    ("f7", (320, 420), "floor (grazing, to the image border)", "floor", 12),
+    ("f7", (320, 420), "floor (grazing, to the image border)", "floor", 16),
     ("f1", (200, 100), "wall behind the boxes", "wall", 8),
     ("f7", (40, 100), "lit wall at the left", "wall", 8),
     ("f9", (200, 40), "wall behind the boxes", "wall", 8),
