@@ -17,9 +17,6 @@ Example: a square measured 1 cm to the right, listed from another corner.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-from scipy.spatial import cKDTree
-from scipy.spatial.distance import cdist
 
 from .errors import FvError
 
@@ -38,9 +35,7 @@ def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
     """
     a, b = _points(a, "a"), _points(b, "b")
     _same_dimension(a, b)
-    forward, _ = cKDTree(b).query(a)
-    backward, _ = cKDTree(a).query(b)
-    return float(max(forward.max(), backward.max()))
+    return float(max(_nearest(a, b).max(), _nearest(b, a).max()))
 
 
 def match_vertices(measured: np.ndarray, true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,8 +50,7 @@ def match_vertices(measured: np.ndarray, true: np.ndarray) -> tuple[np.ndarray, 
     """
     measured, true = _points(measured, "measured"), _points(true, "true")
     _same_dimension(measured, true)
-    rows, cols = linear_sum_assignment(cdist(measured, true))
-    return rows.astype(np.int64), cols.astype(np.int64)
+    return _assignment(_distances(measured, true))
 
 
 def mean_vertex_error(measured: np.ndarray, true: np.ndarray) -> float:
@@ -70,6 +64,82 @@ def mean_vertex_error(measured: np.ndarray, true: np.ndarray) -> float:
     measured, true = _points(measured, "measured"), _points(true, "true")
     rows, cols = match_vertices(measured, true)
     return float(np.linalg.norm(measured[rows] - true[cols], axis=1).mean())
+
+
+def _distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, M) Euclidean distances between the rows of ``a`` and of ``b``."""
+    return np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2))
+
+
+def _nearest(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) the distance from each point of ``a`` to the nearest point of ``b``.
+
+    Vertex sets are tens to a few thousand points: brute force in blocks costs less than
+    importing a k-d tree.
+    """
+    return np.concatenate([_distances(block, b).min(axis=1) for block in _blocks(a)])
+
+
+def _blocks(points: np.ndarray, size: int = 2048):
+    return (points[start : start + size] for start in range(0, len(points), size))
+
+
+def _assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pairing of rows with columns of least summed ``cost`` ((N, M) float, finite):
+    (rows, cols), min(N, M) pairs sorted by row.
+
+    Shortest augmenting paths with dual potentials (the Jonker–Volgenant family): each row
+    in turn is joined by the cheapest path in reduced costs, which keeps every earlier
+    pairing optimal. O(N^2 M) with the inner loop over columns in NumPy; outlines have tens
+    of vertices.
+    """
+    transposed = cost.shape[0] > cost.shape[1]
+    cost = cost.T if transposed else cost
+    rows, cols = cost.shape
+    u, v = np.zeros(rows), np.zeros(cols)
+    col_of_row = np.full(rows, -1)
+    row_of_col = np.full(cols, -1)
+    for start in range(rows):
+        shortest = np.full(cols, np.inf)
+        path = np.full(cols, -1)
+        seen_rows = np.zeros(rows, bool)
+        seen_cols = np.zeros(cols, bool)
+        row, reached, sink = start, 0.0, -1
+        while sink < 0:
+            seen_rows[row] = True
+            reduced = reached + cost[row] - u[row] - v
+            better = ~seen_cols & (reduced < shortest)
+            shortest[better] = reduced[better]
+            path[better] = row
+            candidates = np.where(seen_cols, np.inf, shortest)
+            # Among equal paths a free column ends the search at once.
+            least = candidates.min()
+            ties = np.flatnonzero(candidates == least)
+            free = ties[row_of_col[ties] < 0]
+            column = int(free[0] if len(free) else ties[0])
+            reached = float(least)
+            seen_cols[column] = True
+            if row_of_col[column] < 0:
+                sink = column
+            else:
+                row = int(row_of_col[column])
+        u[start] += reached
+        others = seen_rows.copy()
+        others[start] = False
+        u[others] += reached - shortest[col_of_row[others]]
+        v[seen_cols] -= reached - shortest[seen_cols]
+        column = sink
+        while True:
+            row = int(path[column])
+            row_of_col[column] = row
+            col_of_row[row], column = column, col_of_row[row]
+            if row == start:
+                break
+    pairs = np.arange(rows, dtype=np.int64), col_of_row.astype(np.int64)
+    if transposed:
+        order = np.argsort(pairs[1])
+        return pairs[1][order], pairs[0][order]
+    return pairs
 
 
 def _points(points: np.ndarray, name: str) -> np.ndarray:

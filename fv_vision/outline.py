@@ -530,11 +530,10 @@ def _corner_indices(
 ):
     """Indices into the loop of its corners, deterministic, in loop order; None if < 3."""
     approx = cv2.approxPolyDP(points.astype(np.int32).reshape(-1, 1, 2), epsilon, True)[:, 0, :]
-    # Each vertex approxPolyDP kept is a loop pixel; take the first place the loop visits it.
-    first: dict[tuple[int, int], int] = {}
-    for index, pixel in enumerate(map(tuple, points.astype(np.int64).tolist())):
-        first.setdefault(pixel, index)
-    idx = sorted({first[pixel] for pixel in map(tuple, approx.tolist())})
+    # Each vertex approxPolyDP kept is a loop pixel; take the first place the loop visits it
+    # (np.unique gives each pixel's first index).
+    keys, first = np.unique(_pixel_keys(points), return_index=True)
+    idx = sorted(set(first[np.searchsorted(keys, _pixel_keys(approx))].tolist()))
     while len(idx) >= 3:
         merged = _drop_flattest(points, idx, min_turn=min_turn)
         if merged is None:
@@ -547,6 +546,12 @@ def _corner_indices(
             return idx
         idx = merged
     return None
+
+
+def _pixel_keys(pixels: np.ndarray) -> np.ndarray:
+    """One int64 per (u, v) pixel (non-negative whole numbers below 2**31)."""
+    pixels = np.asarray(pixels, np.int64)
+    return (pixels[:, 0] << 32) | pixels[:, 1]
 
 
 def _drop_flattest(points: np.ndarray, idx: list[int], *, min_turn: float):

@@ -99,3 +99,31 @@ def test_bad_point_sets_are_refused_with_one_sentence(function):
         function(good, np.zeros((3, 2)))
     with pytest.raises(FvError, match="finite"):
         function(np.array([[0.0, np.nan, 0.0]]), good)
+
+
+def test_pairing_is_as_cheap_as_scipys_on_random_sets_ties_included():
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial.distance import cdist
+
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        n, m = rng.integers(1, 15, 2)
+        if trial % 3:
+            measured, true = rng.uniform(-1, 1, (n, 3)), rng.uniform(-1, 1, (m, 3))
+        else:  # grid points: many equal distances
+            measured, true = rng.integers(0, 3, (n, 2)) * 1.0, rng.integers(0, 3, (m, 2)) * 1.0
+        rows, cols = match_vertices(measured, true)
+        cost = cdist(measured, true)
+        best_rows, best_cols = linear_sum_assignment(cost)
+        assert len(rows) == min(n, m) and len(set(cols.tolist())) == len(cols)
+        assert np.all(np.diff(rows) > 0)
+        assert cost[rows, cols].sum() == pytest.approx(cost[best_rows, best_cols].sum(), abs=1e-9)
+
+
+def test_hausdorff_agrees_with_scipys_directed_distances():
+    from scipy.spatial.distance import directed_hausdorff
+
+    rng = np.random.default_rng(12)
+    a, b = rng.uniform(-1, 1, (3000, 3)), rng.uniform(-1, 1, (40, 3))
+    expected = max(directed_hausdorff(a, b)[0], directed_hausdorff(b, a)[0])
+    assert hausdorff(a, b) == pytest.approx(expected, rel=1e-12)
