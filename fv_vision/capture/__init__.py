@@ -1,10 +1,13 @@
 """Depth captures: what the camera recorded, from any source, as one :class:`Capture`.
 
 A capture is a stack of depth frames of one stationary view plus what turns them into
-metres (depth units, intrinsics). It comes from a compressed numpy archive (``.npz``), a
-RealSense recording (ROS1 ``.bag`` or ROS2 ``.db3``), a folder of 16-bit depth PNGs with an
-``intrinsics.json``, or a connected camera; :func:`load_capture` reads the first three,
-:func:`record_capture` the last, and :func:`save_capture` writes ``.npz`` or ``.db3``.
+metres (depth units, intrinsics), and, where the source has them, colour aligned to depth and
+left infrared frames pixel-aligned with it (stake markers are found in the infrared, taken
+with the emitter off where the source could). It comes from a compressed numpy archive
+(``.npz``), a RealSense recording (ROS1 ``.bag`` or ROS2 ``.db3``), a folder of 16-bit depth
+PNGs with an ``intrinsics.json`` (and an ``ir/`` folder of 8-bit infrared PNGs), or a
+connected camera; :func:`load_capture` reads the first three, :func:`record_capture` the
+last, and :func:`save_capture` writes ``.npz`` or ``.db3``.
 pyrealsense2 is optional (``pip install 'framevision[realsense]'``) and imported only when a
 recording or a camera is used.
 
@@ -53,7 +56,10 @@ def load_capture(path: str | os.PathLike, *, max_frames: int | None = None) -> C
     max_frames : read at most this many depth frames (the first ones); all when None.
     Returns a :class:`Capture` with depth (N, H, W) uint16 in the source's depth units.
     Every depth frame of a recording is read (playback with real time off, one copy per
-    frame number); its colour, when present, is aligned to depth (see ``docs/capture.md``).
+    frame number); its colour, when present, is aligned to depth; its left infrared stream
+    (index 1, Y8 at the depth's size), when present, gives ``ir``: the frames whose metadata
+    says the emitter was off where there are any, else every frame (see ``docs/capture.md``).
+    With ``max_frames`` a recording also gives at most that many infrared frames.
     Raises :class:`~fv_vision.errors.CaptureError` naming the file and what was expected.
 
     Example:
@@ -86,8 +92,9 @@ def save_capture(capture: Capture, path: str | os.PathLike) -> Path:
 
     Both are written to a temporary name beside ``path`` and renamed when complete, so a
     reader never sees half a file. ``.db3`` needs pyrealsense2; it holds the depth stream,
-    its depth units and intrinsics, the device name and, when the capture has colour, one
-    colour frame already aligned to depth. Recorded intrinsics and depth units are float32.
+    its depth units and intrinsics, the device name, the infrared frames (when the capture
+    has them) as the left infrared stream and, when the capture has colour, one colour frame
+    already aligned to depth. Recorded intrinsics and depth units are float32.
     Returns ``path`` as a :class:`~pathlib.Path`.
 
     Example:
@@ -122,12 +129,19 @@ def record_capture(
     width: int = 848,
     height: int = 480,
     fps: int = 30,
+    color: bool | None = None,
+    ir: bool = True,
 ) -> Capture:
     """Record ``frames`` depth frames from a connected RealSense and save them to ``path``.
 
     path : ``.npz`` or ``.db3`` (by suffix). width, height : depth image size, pixels.
-    fps : frame rate. Colour is recorded at the same size when the camera offers it and
-    aligned to depth. The first second of frames is dropped while auto-exposure settles.
+    fps : frame rate. The first second of frames is dropped while auto-exposure settles.
+    color : colour at the same size, aligned to depth: None records it when the camera offers
+        it, True requires it, False leaves it out.
+    ir : after the depth frames, switch the emitter off for a burst of left infrared frames
+        and keep the last 5 emitter-off ones as ``ir`` (then switch it back); with False,
+        no infrared. A camera that cannot stream infrared at this size records without it,
+        with a :class:`~fv_vision.errors.FvWarning`.
     Returns the :class:`Capture` that was saved. With no camera connected, raises
     :class:`~fv_vision.errors.CaptureError`.
 
@@ -141,13 +155,21 @@ def record_capture(
     sizes = {"frames": frames, "width": width, "height": height, "fps": fps}
     for name, value in sizes.items():
         sizes[name] = positive_int(value, f"record_capture: {name}")
+    if not (color is None or isinstance(color, bool)):
+        raise CaptureError(
+            f"record_capture: color is {color!r}; expected True, False or None (when the "
+            "camera offers it)."
+        )
+    if not isinstance(ir, bool):
+        raise CaptureError(f"record_capture: ir is {ir!r}; expected True or False.")
     check_output_path(out)
     rs = import_realsense(out)
-    if len(rs.context().query_devices()) == 0:
+    devices = rs.context().query_devices()
+    if len(devices) == 0:
         raise CaptureError(
             "no RealSense camera is connected; plug one into a USB 3 port and try again."
         )
-    capture = record_live(rs, out, **sizes)
+    capture = record_live(rs, devices[0], out, **sizes, color=color, ir=ir)
     check_has_depth(capture)
     save_capture(capture, out)
     return capture

@@ -71,7 +71,7 @@ def load_npz(path: Path, limit: int | None) -> Capture:
         depth_scale=scalars["depth_scale"],
         intrinsics=cam,
         color=color,
-        ir=ir,
+        ir=None if ir is None else ir[frames],
         timestamps=None if timestamps is None else timestamps[frames],
         device=_npz_text(arrays, path, "device"),
         source=str(path),

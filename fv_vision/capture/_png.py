@@ -3,7 +3,9 @@
 The depth frames are the folder's 16-bit single-channel PNGs. An 8-bit PNG of their size
 (RGB, RGBA or grey) is the colour aligned to depth when it is the only one, as RealSense
 exports and datasets keep a colour image beside the depth for a person to pick seeds on;
-any other PNG is left out with one :class:`~fv_vision.errors.FvWarning` naming it.
+any other PNG is left out with one :class:`~fv_vision.errors.FvWarning` naming it. An
+``ir/`` subfolder holds the left infrared frames: an 8-bit single-channel PNG of the depth
+size for each depth PNG, with the same name, read in the depth frames' order.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import numpy as np
 
 from ..errors import CaptureError, FvWarning
 from ._capture import INTRINSICS_JSON, Capture, make_intrinsics
+
+_IR_FOLDER = "ir"
 
 
 def load_png_folder(folder: Path, limit: int | None) -> Capture:
@@ -41,6 +45,7 @@ def load_png_folder(folder: Path, limit: int | None) -> Capture:
             )
     color = _aligned_color(folder, [(p, i) for p, i in images if not _is_depth(i)], first)
     frames = [image for _, image in depth[:limit]]
+    ir = _infrared(folder / _IR_FOLDER, [png for png, _ in depth], limit, first)
     height, width = first
     declared = (meta.get("width", width), meta.get("height", height))
     if declared != (width, height):
@@ -59,6 +64,7 @@ def load_png_folder(folder: Path, limit: int | None) -> Capture:
         depth_scale=meta["depth_scale"],
         intrinsics=cam,
         color=color,
+        ir=ir,
         device=meta.get("device"),
         source=str(folder),
     )
@@ -94,17 +100,64 @@ def _aligned_color(folder: Path, others: list, shape: tuple[int, int]) -> np.nda
     return color
 
 
-def _kinds(images: list) -> str:
-    """'a.png (8-bit, 3 channels), b.png (...)' for messages."""
-    parts = []
-    for png, image in images:
-        channels = 1 if image.ndim == 2 else image.shape[2]
-        bits = image.dtype.itemsize * 8
-        plural = "" if channels == 1 else "s"
-        parts.append(
-            f"{png.name} ({bits}-bit, {channels} channel{plural}, {image.shape[1]}x{image.shape[0]})"
+def _infrared(
+    ir_folder: Path, depth: list[Path], limit: int | None, shape: tuple[int, int]
+) -> np.ndarray | None:
+    """The infrared PNGs named like the first ``limit`` depth PNGs, (M, H, W) uint8, in their
+    order; None without an ``ir/`` folder. Its PNGs must be named like all the depth PNGs."""
+    if not ir_folder.is_dir():
+        return None
+    names = {p.name for p in ir_folder.iterdir() if p.suffix.lower() == ".png"}
+    depth_names = [png.name for png in depth]
+    missing = [name for name in depth_names if name not in names]
+    if missing:
+        raise CaptureError(
+            f"{ir_folder}: has no infrared PNG for {_listing(missing)}; expected one of the "
+            "same name for every depth PNG."
         )
-    return ", ".join(parts)
+    extra = sorted(names - set(depth_names), key=lambda name: _natural_key(Path(name)))
+    if extra:
+        raise CaptureError(
+            f"{ir_folder}: {_listing(extra)} match no depth PNG; expected infrared PNGs named "
+            "like the depth PNGs."
+        )
+    frames = []
+    for name in depth_names[:limit]:
+        png = ir_folder / name
+        image = _read_png(png)
+        if image.dtype != np.uint8 or image.ndim != 2:
+            raise CaptureError(
+                f"{png}: the infrared image is {_kind(image)}; expected an 8-bit "
+                "single-channel PNG."
+            )
+        if image.shape != shape:
+            raise CaptureError(
+                f"{png}: the infrared image is {image.shape[1]}x{image.shape[0]} but the depth "
+                f"PNGs are {shape[1]}x{shape[0]}; expected infrared of the depth size, "
+                "pixel-aligned with it."
+            )
+        frames.append(image)
+    return np.stack(frames)
+
+
+def _listing(names: list[str], shown: int = 5) -> str:
+    """'a.png, b.png and 3 more' for messages."""
+    if len(names) <= shown:
+        return ", ".join(names)
+    return f"{', '.join(names[:shown])} and {len(names) - shown} more"
+
+
+def _kinds(images: list) -> str:
+    """'a.png (8-bit, 3 channels, 32x24), b.png (...)' for messages."""
+    return ", ".join(f"{png.name} ({_kind(image)})" for png, image in images)
+
+
+def _kind(image: np.ndarray) -> str:
+    """'8-bit, 3 channels, 32x24' for messages."""
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    plural = "" if channels == 1 else "s"
+    bits = image.dtype.itemsize * 8
+    return f"{bits}-bit, {channels} channel{plural}, {image.shape[1]}x{image.shape[0]}"
 
 
 def _read_intrinsics_json(path: Path) -> dict:
