@@ -20,6 +20,17 @@ def _classes() -> tuple:
     return (*props.classes, *operators.classes, *ui.classes)
 
 
+def _handlers(bpy, tool) -> tuple:
+    """(handler list, handler): sessions are dropped when a file is loaded, and forget a check
+    the user undid."""
+    handlers = bpy.app.handlers
+    return (
+        (handlers.load_post, tool.forget_on_load),
+        (handlers.undo_post, tool.forget_undone),
+        (handlers.redo_post, tool.forget_undone),
+    )
+
+
 def register() -> None:
     import bpy
 
@@ -28,7 +39,8 @@ def register() -> None:
     register_classes, _ = bpy.utils.register_classes_factory(_classes())
     register_classes()
     props.register()
-    bpy.app.handlers.load_post.append(tool.forget_on_load)
+    for handlers, handler in _handlers(bpy, tool):
+        handlers.append(handler)
 
 
 def unregister() -> None:
@@ -36,8 +48,9 @@ def unregister() -> None:
 
     from . import props, tool
 
-    if tool.forget_on_load in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.remove(tool.forget_on_load)
+    for handlers, handler in _handlers(bpy, tool):
+        if handler in handlers:
+            handlers.remove(handler)
     props.unregister()
     _, unregister_classes = bpy.utils.register_classes_factory(_classes())
     unregister_classes()

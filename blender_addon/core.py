@@ -22,9 +22,15 @@ reason.
 
 Scene frame: Blender shows project coordinates (metres) minus a *scene origin*, because
 Blender stores float32 (a model 1,000 km out would lose its millimetres). Without Bonsai the
-origin is :func:`scene_origin` of the model; with Bonsai it is whatever false origin Bonsai
-chose, read off its objects (``tool.bonsai_transform``). Points always come from the library in
+origin is :func:`scene_origin` of the model; with Bonsai it is the false origin Bonsai chose,
+a shift and a turn about the vertical, read from Bonsai's georeference settings
+(``tool.bonsai_transform``, :func:`origin_transform`). Points always come from the library in
 float64 and are moved into the scene frame with :func:`to_scene` before Blender sees them.
+
+A live plan (Bonsai's project) is looked up again at every step (:func:`follow_plan`): Bonsai
+replaces its file on Save As, revert and reload, and edits it in place. The check remembers what
+it measured against (:func:`plan_snapshot`), so a write after the plan changed is refused
+rather than put on elements the check did not see.
 
 Example: the square sample frame checked from its capture.
 
@@ -47,6 +53,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple, Protocol
@@ -60,10 +67,16 @@ __all__ = [
     "PointRow",
     "STATE_COLORS",
     "FAR",
+    "CLOUD_POINTS",
     "open_plan",
     "place_plan",
+    "follow_plan",
     "check_elements",
     "show_check",
+    "show_registration",
+    "clear_scene",
+    "write_deviation",
+    "save_ifc",
     "show_dread_points",
     "show_targets",
     "export_points",
@@ -71,12 +84,18 @@ __all__ = [
     "chosen_elements",
     "with_parts",
     "element_states",
+    "color_state",
+    "plan_snapshot",
+    "plan_changes",
     "scene_origin",
     "origin_transform",
+    "describe_origin",
     "to_scene",
     "camera_pose",
     "camera_lens",
     "plane_points",
+    "cloud_points",
+    "stake_points",
 ]
 
 #: RGBA, linear, for each of the library's states (``fv_bim.results.STATES``): within
@@ -91,6 +110,12 @@ STATE_COLORS = {
 #: Beyond this distance from the project origin (metres) the scene gets its own origin:
 #: float32 resolves about 0.06 mm at 1 km, 1 mm only up to about 16 km.
 FAR = 1000.0
+#: Most points of the capture shown as its cloud: enough to read the surfaces a coordinator
+#: compares with the plan, few enough for a viewport that stays fluid (display only).
+CLOUD_POINTS = 20000
+#: A planned point that moved by more than this (metres) since the check is a changed plan:
+#: far below any tolerance, far above float64 noise and a file's written precision.
+PLAN_MOVED = 1e-6
 
 
 class Plan(Protocol):
@@ -98,19 +123,21 @@ class Plan(Protocol):
 
     ``tool.StandalonePlan`` opens the IFC file itself and builds its objects;
     ``tool.BonsaiPlan`` takes Bonsai's live project and Bonsai's objects. ``live`` is True for
-    Bonsai's: its objects' materials are the IFC's styles, so only their colour is changed.
+    Bonsai's: its objects' materials are the IFC's styles, so only their colour is changed, and
+    its file is looked up at every step (:func:`follow_plan`).
     """
 
     live: bool
 
     def get_path(self) -> str:
-        """The plan's IFC path (absolute; what is never overwritten)."""
+        """The plan's IFC path now (what is never overwritten; Bonsai's moves on Save As)."""
 
     def get_label(self) -> str:
         """What the panel calls the plan: the file name, or "Bonsai project"."""
 
     def get_model(self):
-        """The plan's :class:`fv_bim.model.Model` (opened, or Bonsai's own file; not a copy)."""
+        """The plan's :class:`fv_bim.model.Model` (opened, or Bonsai's own file as it is now;
+        not a copy)."""
 
     def get_transform(self, model) -> np.ndarray:
         """(4, 4) float64 project → scene transform (metres) for ``model``."""
@@ -124,13 +151,19 @@ class Plan(Protocol):
     def get_element(self, obj) -> str | None:
         """The GlobalId of the element behind ``obj``, or None."""
 
+    def edit(self, name: str, action):
+        """Run ``action()``, which edits the model's file, as one step the user can undo (with
+        Bonsai: one of Bonsai's IFC transactions, so Bonsai's undo takes it back, marks the
+        project as changed and reloads its panels); returns what ``action`` returns."""
+
 
 class Scene(Protocol):
     """The Blender objects the add-on makes in the scene, and the scene's transform.
 
     Points and loops given to it are already in the scene frame (see :func:`to_scene`).
-    Layers: "as-built" (outlines, plane points, camera; cleared for each check) and "points"
-    (D-READ and target points; a point set replaces the one of the same name).
+    Layers: "capture" (the registered cloud, the stakes and their residuals; cleared for each
+    registration), "as-built" (outlines, plane points, camera; cleared for each check) and
+    "points" (D-READ and target points; a point set replaces the one of the same name).
     """
 
     def get_transform(self) -> np.ndarray:
@@ -140,16 +173,35 @@ class Scene(Protocol):
 
     def color_objects(self, objects: dict, states: dict, *, materials: bool) -> None:
         """Colour each GlobalId's object by its state (missing: "unchecked"); with
-        ``materials`` also give it the state's material."""
+        ``materials`` also give it the state's material. An object coloured before and not
+        in ``objects`` gets its own colour back."""
+
+    def show_colors(self) -> None:
+        """Make object colours show in the 3D views (Bonsai's views colour by material),
+        keeping the user's shading for :meth:`restore`."""
+
+    def isolate(self, objects) -> None:
+        """Hide ``objects``; those hidden before and not among them are shown again."""
+
+    def has_surface(self, obj) -> bool:
+        """Whether ``obj`` shows a surface its colour is seen on (not an Empty, not None)."""
+
+    def restore(self) -> None:
+        """Undo what the add-on did to the scene: objects get their own colours back, the
+        views their shading, hidden objects show again, and the add-on's objects go."""
 
     def clear(self, layer: str) -> None: ...
 
-    def show_outline(self, name: str, loops: Sequence[np.ndarray]):
-        """A closed wire per (K, 3) loop, in the "as-built" layer."""
+    def show_outline(self, name: str, loops: Sequence[np.ndarray], *, state: str | None = None):
+        """A closed wire per (K, 3) loop, in the "as-built" layer: the as-built colour, or
+        the colour of ``state``."""
 
     def show_points(self, name: str, points: np.ndarray, *, kind: str):
-        """A point object at (N, 3) ``points``; kind "plane" (in "as-built"), "dread" or
-        "target" (in "points")."""
+        """A point object at (N, 3) ``points``; kind "plane" (in "as-built"), "cloud",
+        "stake" or "observed" (in "capture"), "dread" or "target" (in "points")."""
+
+    def show_labels(self, name: str, points: np.ndarray, texts: Sequence[str]):
+        """A text at each of the (N, 3) ``points``, in the "capture" layer."""
 
     def show_camera(self, matrix: np.ndarray, lens: dict):
         """A camera at the (4, 4) world ``matrix`` with :func:`camera_lens`'s settings."""
@@ -181,31 +233,68 @@ def place_plan(session: Session, plan: Plan, scene: Scene) -> dict:
     return plan.show(session.model, transform)
 
 
+def follow_plan(session: Session, plan: Plan) -> None:
+    """Put ``session`` on a live plan's file as it is now, before a step uses it.
+
+    Bonsai replaces its file on Save As, revert and reload (an earlier file object takes edits
+    that nobody saves) and edits it in place (placements an earlier step read may have moved),
+    so its model is looked up again for every step; the capture, the registration and the
+    results stay, and the results find their elements again by GlobalId. A plan the add-on
+    opened itself is kept.
+    """
+    if plan.live and session.model is not None:
+        session.model = plan.get_model()
+
+
 def check_elements(
-    session: Session, plan: Plan, scene: Scene, elements: Sequence[str], *, tolerance: float
+    session: Session,
+    plan: Plan,
+    scene: Scene,
+    elements: Sequence[str],
+    *,
+    tolerance: float,
+    isolate: bool = False,
 ):
     """Check ``elements`` (GlobalIds) against the plan and show the result."""
     run = session.check(elements, tolerance=tolerance)
-    show_check(session, plan, scene)
+    show_check(session, plan, scene, isolate=isolate)
     return run
 
 
-def show_check(session: Session, plan: Plan, scene: Scene, *, plane: bool = True) -> dict:
+def show_check(
+    session: Session, plan: Plan, scene: Scene, *, plane: bool = True, isolate: bool = False
+) -> dict:
     """Colour the plan by ``session.run``'s deviations; show the as-built outlines, the
     measured planes' points (with ``plane``) and the camera at the registered pose.
 
-    Returns {"outlines": [...], "planes": [...], "camera": obj}.
+    The add-on's own objects are all coloured (grey: not checked); a live plan's checked
+    objects only, the rest left as they were, and the views switched to object colours. With
+    ``isolate`` the plan's unchecked objects are hidden instead. A checked element without a
+    surface of its own (an assembly is an Empty in Bonsai) is marked by its planned outline in
+    its state's colour.
+
+    Returns {"outlines": [...], "markers": [...], "planes": [...], "camera": obj}.
     """
     session.need("run")
     run, transform = session.run, scene.get_transform()
     states = element_states(session.model, run)
-    scene.color_objects(plan.get_objects(session.model), states, materials=not plan.live)
+    objects = plan.get_objects(session.model)
+    checked = {g: obj for g, obj in objects.items() if states.get(g, "unchecked") != "unchecked"}
+    scene.color_objects(checked if plan.live else objects, states, materials=not plan.live)
+    if plan.live:
+        scene.show_colors()
+    scene.isolate([obj for g, obj in objects.items() if g not in checked] if isolate else [])
     scene.clear("as-built")
-    shown = {"outlines": [], "planes": []}
+    shown = {"outlines": [], "markers": [], "planes": []}
     for check in run.elements:
         label = check.name or check.global_id
         loops = [to_scene(transform, loop) for loop in check.measured_loops]
         shown["outlines"].append(scene.show_outline(f"FV as-built {label}", loops))
+        if not scene.has_surface(objects.get(check.global_id)):
+            planned = [to_scene(transform, loop) for loop in check.planned_loops]
+            shown["markers"].append(
+                scene.show_outline(f"FV planned {label}", planned, state=states[check.global_id])
+            )
         if plane and check.region is not None:
             points = plane_points(
                 session.capture, session.depth, session.registration, check.region
@@ -216,6 +305,79 @@ def show_check(session: Session, plan: Plan, scene: Scene, *, plane: bool = True
     pose = transform @ camera_pose(session.registration)
     shown["camera"] = scene.show_camera(pose, camera_lens(session.capture.intrinsics))
     return shown
+
+
+def show_registration(session: Session, scene: Scene, *, cloud: bool = True) -> dict:
+    """Show the registered capture in project coordinates: its points as a cloud (with
+    ``cloud``), each stake where it was surveyed and where the capture observed it, and a
+    label with its residual (the registration's; "rejected" for a stake left out).
+
+    Returns {"cloud": obj or None, "surveyed": obj, "observed": obj, "labels": [...]}.
+    """
+    session.need("registration")
+    transform, registration = scene.get_transform(), session.registration
+    scene.clear("capture")
+    shown = {"cloud": None}
+    if cloud:
+        points = cloud_points(session.capture, session.depth, registration)
+        shown["cloud"] = scene.show_points(
+            "FV capture cloud", to_scene(transform, points), kind="cloud"
+        )
+    names, surveyed, observed = stake_points(session)
+    shown["surveyed"] = scene.show_points(
+        "FV stakes surveyed", to_scene(transform, surveyed), kind="stake"
+    )
+    shown["observed"] = scene.show_points(
+        "FV stakes observed", to_scene(transform, observed), kind="observed"
+    )
+    texts = [
+        f"{name} {1000 * registration.residuals[name]:.1f} mm"
+        + (" rejected" if name in registration.rejected else "")
+        for name in names
+    ]
+    shown["labels"] = scene.show_labels("FV stake", to_scene(transform, surveyed), texts)
+    return shown
+
+
+def clear_scene(scene: Scene) -> None:
+    """Take the check's display away: objects get their own colours back, the views the
+    user's shading, hidden objects show again and the add-on's objects go (the plan and the
+    session stay)."""
+    scene.restore()
+
+
+def write_deviation(session: Session, plan: Plan) -> list:
+    """``FV_AsBuiltDeviation`` on each checked element of the plan's file, as one undoable
+    edit of the plan (:meth:`Plan.edit`). Refused (:class:`FvError`) when the plan changed
+    since the check, before the edit begins (Bonsai would count an edit that fails as a
+    change to save)."""
+    from fv_vision.errors import FvError
+
+    session.need("run")
+    changed = session.plan_changes()
+    if changed:
+        listed = ", ".join(changed[:3]) + (
+            f" and {len(changed) - 3} more" if len(changed) > 3 else ""
+        )
+        raise FvError(
+            f"the plan changed since the check ({listed}: moved, reshaped or removed); "
+            "run Check again before writing its results."
+        )
+    return plan.edit("fv.write_deviation", session.write_deviation)
+
+
+def save_ifc(session: Session, plan: Plan, path: str | os.PathLike, *, inputs: tuple = ()) -> Path:
+    """Write the plan's file, with what was written on it, to a new IFC at ``path``; never the
+    plan's own file (Bonsai's open project is saved by Bonsai) nor one of ``inputs``."""
+    from fv_vision.errors import OutputError
+
+    project = plan.get_path()
+    if plan.live and project and Path(path).resolve() == Path(project).resolve():
+        raise OutputError(
+            f"{path}: is Bonsai's open project; save it with Bonsai's own Save, and give Save "
+            "IFC As a new file."
+        )
+    return session.save_ifc(path, inputs=(*inputs, *([project] if project else [])))
 
 
 def show_dread_points(session: Session, scene: Scene, elements: Sequence[str]) -> list[PointRow]:
@@ -318,18 +480,84 @@ def with_parts(model, global_ids: Sequence[str]) -> list[str]:
 def element_states(model, run) -> dict[str, str]:
     """GlobalId → state (``fv_bim.results.STATES``) for every product of ``model``.
 
-    An element checked itself (an assembly, a measured member) takes its own state; a part of
-    a checked assembly that was not measured on its own takes the assembly's; the rest is
-    "unchecked".
+    An element checked itself (an assembly, a measured member) takes its own state
+    (:func:`color_state`); a part of a checked assembly that was not measured on its own takes
+    the assembly's; the rest is "unchecked".
     """
     from fv_bim.model import wholes_of
 
-    own = {c.global_id: c.deviation.state for c in run.all_checks}
+    own = {c.global_id: color_state(c.deviation) for c in run.all_checks}
     states = {}
     for product in model.file.by_type("IfcProduct"):
         inherited = (own.get(w.GlobalId) for w in (product, *wholes_of(product)))
         states[product.GlobalId] = next((s for s in inherited if s is not None), "unchecked")
     return states
+
+
+def color_state(deviation) -> str:
+    """The state an element is coloured by: the deviation's own, except that a verdict the
+    uncertainty leaves open (INCONCLUSIVE) reads as "near" — neither passed nor failed.
+
+    Example:
+        >>> from types import SimpleNamespace as D
+        >>> color_state(D(state="within", verdict="PASS")), color_state(
+        ...     D(state="within", verdict="INCONCLUSIVE"))
+        ('within', 'near')
+    """
+    return "near" if deviation.verdict == "INCONCLUSIVE" else deviation.state
+
+
+def plan_snapshot(model, global_ids: Sequence[str]) -> dict:
+    """What a check of ``global_ids`` measured against, to tell later whether the plan moved
+    under its results: GlobalId → (placement (4, 4), planned points (N, 3)), float64, metres,
+    project frame, for each element and each of its parts (``fv_bim.dread`` points; none for
+    an element without a body of its own, such as an assembly)."""
+    return {
+        g: _planned(model, g) for g in dict.fromkeys([*global_ids, *with_parts(model, global_ids)])
+    }
+
+
+def plan_changes(model, snapshot: dict) -> list[str]:
+    """The elements of ``snapshot`` (:func:`plan_snapshot`) that ``model`` no longer has, or
+    has moved or reshaped by more than :data:`PLAN_MOVED`: their names (else GlobalIds)."""
+    changed = []
+    for global_id, (placement, points) in snapshot.items():
+        now = _planned(model, global_id)
+        if (
+            now is None
+            or now[1].shape != points.shape
+            or np.abs(now[0] - placement).max() > PLAN_MOVED
+            or (len(points) and np.abs(now[1] - points).max() > PLAN_MOVED)
+        ):
+            element = _element(model, global_id)
+            changed.append((element is not None and element.Name) or global_id)
+    return changed
+
+
+def _planned(model, global_id: str):
+    from fv_bim.dread import body_representation, trace_element
+    from fv_bim.model import placement_matrix
+    from fv_vision.errors import ElementError
+
+    element = _element(model, global_id)
+    if element is None:
+        return None
+    points = np.zeros((0, 3))
+    if body_representation(element) is not None:
+        try:
+            points = trace_element(model, element).points
+        except ElementError:  # a part no check measures (its body untraceable): placement only
+            pass
+    return placement_matrix(model, element), points
+
+
+def _element(model, global_id: str):
+    from fv_vision.errors import ElementError
+
+    try:
+        return model.by_guid(global_id)
+    except ElementError:
+        return None
 
 
 def scene_origin(model) -> np.ndarray:
@@ -357,16 +585,45 @@ def scene_origin(model) -> np.ndarray:
     return np.round(np.mean(locations, axis=0))
 
 
-def origin_transform(origin: np.ndarray) -> np.ndarray:
-    """(4, 4) project → scene: a translation by -origin (metres).
+def origin_transform(origin: np.ndarray, x_axis: Sequence[float] = (1.0, 0.0)) -> np.ndarray:
+    """(4, 4) project → scene for a scene origin at ``origin`` ((3,), metres, project frame)
+    whose x axis points along ``x_axis`` (the project's (x, y) of that direction; a turn
+    about the vertical, as Bonsai's false origin has: ``blender_x_axis_abscissa``,
+    ``..._ordinate``). The default x axis is the project's own: a translation by -origin.
+
+    Example: a scene origin 100 m east, its x axis the project's north.
+
+        >>> transform = origin_transform([100.0, 0.0, 2.0], (0.0, 1.0))
+        >>> to_scene(transform, [100.0, 1.0, 2.0]).round(12).tolist()
+        [1.0, 0.0, 0.0]
+        >>> origin_transform([100.0, 0.0, 2.0])[:3, 3].tolist()
+        [-100.0, 0.0, -2.0]
+    """
+    from fv_vision.errors import FvError
+
+    length = math.hypot(*x_axis)
+    if not (math.isfinite(length) and length > 0):
+        raise FvError(f"the scene's x axis is {tuple(x_axis)}; expected a non-zero direction.")
+    cos, sin = x_axis[0] / length, x_axis[1] / length
+    turn = np.array(((cos, sin, 0.0), (-sin, cos, 0.0), (0.0, 0.0, 1.0)))  # project → scene
+    transform = np.eye(4)
+    transform[:3, :3] = turn
+    transform[:3, 3] = -turn @ np.asarray(origin, np.float64)
+    return transform
+
+
+def describe_origin(transform: np.ndarray) -> str:
+    """Where the scene's origin is, in project coordinates (metres), and how its axes turn.
 
     Example:
-        >>> origin_transform([100.0, 0.0, 2.0])[:3, 3].tolist()
-        [-100.0, -0.0, -2.0]
+        >>> describe_origin(origin_transform([100.0, 0.0, 2.0], (0.0, 1.0)))
+        'scene origin at project [100.0, 0.0, 2.0] m, turned 90° about the vertical'
     """
-    transform = np.eye(4)
-    transform[:3, 3] = -np.asarray(origin, np.float64)
-    return transform
+    inverse = np.linalg.inv(transform)
+    origin = (inverse[:3, 3].round(3) + 0.0).tolist()  # + 0.0: no "-0.0"
+    turn = math.degrees(math.atan2(inverse[1, 0], inverse[0, 0]))
+    turned = f", turned {turn:.6g}° about the vertical" if abs(turn) > 1e-9 else ""
+    return f"scene origin at project {origin} m{turned}"
 
 
 def to_scene(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -432,6 +689,41 @@ def plane_points(capture, depth, registration, region, *, max_points: int = 5000
     return registration.to_project(camera)
 
 
+def cloud_points(capture, depth, registration, *, max_points: int = CLOUD_POINTS) -> np.ndarray:
+    """The capture as a point cloud: every pixel with depth, deprojected from the filtered
+    ``depth`` ((H, W) float64, metres, NaN = no data) and carried into the project frame;
+    (K, 3) float64, metres, at most ``max_points`` (every k-th pixel kept: display only)."""
+    return plane_points(capture, depth, registration, np.isfinite(depth), max_points=max_points)
+
+
+def stake_points(session: Session) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """The registered stakes: (names, surveyed, observed), each (N, 3) float64, metres, project
+    frame, for the stakes both surveyed and observed. ``surveyed`` is the stakes CSV (or the
+    model's stake annotations) the registration used; ``observed`` is each observation carried
+    through the registration (a pixel read on the filtered depth, ``fv_bim.stakes.observe``), so
+    the distance between the two is the stake's residual."""
+    from fv_bim.georef import stakes_from_model
+    from fv_bim.stakes import observe, read_observations, read_stakes
+    from fv_vision.camera import sensor_for_device
+
+    session.need("registration")
+    stakes, crs, observations = session.stakes_used
+    surveyed = (
+        read_stakes(stakes, crs=crs, model=session.model)
+        if stakes
+        else stakes_from_model(session.model)
+    )
+    seen = observe(
+        read_observations(observations),
+        session.depth,
+        session.capture.intrinsics,
+        sensor=sensor_for_device(session.capture.device),
+    )
+    names = [name for name in surveyed if name in seen]
+    observed = session.registration.to_project(_stack([seen[name] for name in names]))
+    return names, _stack([surveyed[name] for name in names]), observed
+
+
 def _stack(arrays) -> np.ndarray:
     return np.vstack(
         [np.asarray(a, np.float64).reshape(-1, 3) for a in arrays] or [np.zeros((0, 3))]
@@ -446,6 +738,10 @@ class Session:
     depth : (H, W) float64 metres, NaN = no data, the filtered capture; registration :
     camera → project; run : the last :class:`fv_bim.results.CheckRun`; traced, targets : the
     last planned points (``ElementPoints``, ``Targets``).
+
+    stakes_used : (stakes CSV or None, its frame, observations CSV) of the registration;
+    checked_plan : what the run measured against (:func:`plan_snapshot`; None for a run made
+    elsewhere); run_token : names the run, so the panel can tell whether what it lists is it.
     """
 
     model: object = None
@@ -455,13 +751,20 @@ class Session:
     run: object = None
     traced: list = dataclasses.field(default_factory=list)
     targets: list = dataclasses.field(default_factory=list)
-    annotated: bool = False
+    stakes_used: tuple = (None, "project", None)
+    checked_plan: dict | None = None
+    run_token: str = ""
 
     def use_model(self, model):
         """Start over on ``model`` (a new plan invalidates the registration and results)."""
-        self.model, self.registration, self.run = model, None, None
-        self.traced, self.targets, self.annotated = [], [], False
+        self.model, self.registration = model, None
+        self.traced, self.targets = [], []
+        self.forget_run()
         return model
+
+    def forget_run(self) -> None:
+        """Drop the results (a new registration or capture, or a check the user undid)."""
+        self.run, self.checked_plan, self.run_token = None, None, ""
 
     def load_capture(self, path: str | os.PathLike):
         from fv_vision.capture import load_capture
@@ -469,7 +772,8 @@ class Session:
 
         capture = load_capture(path)
         self.capture, self.depth = capture, filter_capture(capture)
-        self.registration = self.run = None
+        self.registration = None
+        self.forget_run()
         return capture
 
     def register(
@@ -494,13 +798,15 @@ class Session:
             depth=self.depth,
             similarity=similarity,
         )
-        self.run = None
+        self.stakes_used = (stakes, crs, observations)
+        self.forget_run()
         return self.registration
 
     def check(self, elements: Sequence[str], *, tolerance: float):
         from fv_bim.check import check_capture
 
         self.need("model", "capture", "registration")
+        self.forget_run()  # a check that fails leaves no results of an earlier one to write
         self.run = check_capture(
             self.model,
             self.capture,
@@ -509,17 +815,22 @@ class Session:
             tolerance=tolerance,
             depth=self.depth,
         )
-        self.annotated = False
+        self.checked_plan = plan_snapshot(self.model, [c.global_id for c in self.run.all_checks])
+        self.run_token = uuid.uuid4().hex
         return self.run
 
     def write_deviation(self) -> list:
-        """FV_AsBuiltDeviation on each checked element of the model's own file, in memory."""
+        """FV_AsBuiltDeviation on each checked element of the model's file, in memory, found
+        by GlobalId (:func:`write_deviation` first refuses a plan that changed)."""
         from fv_bim.writeback import annotate
 
         self.need("run")
-        psets = annotate(self.model, self.run.elements)
-        self.annotated = True
-        return psets
+        return annotate(self.model, self.run.elements)
+
+    def plan_changes(self) -> list[str]:
+        """The checked elements the model has moved, reshaped or lost since the check
+        (:func:`plan_changes`); none for a run made elsewhere."""
+        return plan_changes(self.model, self.checked_plan) if self.checked_plan else []
 
     def save_ifc(self, path: str | os.PathLike, *, inputs: tuple = ()) -> Path:
         """Write the model's file to a new ``path`` atomically (never the model's own file),

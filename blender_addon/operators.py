@@ -4,7 +4,10 @@ sentence.
 Each ``poll()`` says why the operator is unavailable (``poll_message_set``); a domain error
 (``FvError``) or any other failure becomes one sentence in Blender's report (an operator
 called from Python then raises ``RuntimeError`` with it), never a traceback only. What the
-panel shows is cached on the Scene (``props``) after the step.
+panel shows is cached on the Scene (``props``) after the step. Every operator that changes the
+scene or the IFC is one undo step (``UNDO``); with Bonsai the IFC edit is also one of Bonsai's
+transactions, so the same Ctrl+Z takes both back. Each step first finds Bonsai's project as
+it is now (``core.follow_plan``).
 """
 
 from __future__ import annotations
@@ -22,6 +25,19 @@ def _props(context):
 
 def _session(context) -> core.Session:
     return tool.session(context.scene)
+
+
+def _follow(context):
+    """(session, plan) with the session on the plan as it is now; refused (FvError) when the
+    session was opened on Bonsai's project and Bonsai has none loaded any more."""
+    from fv_vision.errors import FvError
+
+    props, sess = _props(context), _session(context)
+    plan = tool.plan(props)
+    if props.bonsai and not plan.live and sess.model is not None:
+        raise FvError("Bonsai has no project loaded now; load it in Bonsai, then Open Model.")
+    core.follow_plan(sess, plan)
+    return sess, plan
 
 
 def _attempt(operator, action) -> set:
@@ -68,7 +84,7 @@ class FV_OT_open_model(bpy.types.Operator):
 
     bl_idname = "fv.open_model"
     bl_label = "Open Model"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -88,10 +104,10 @@ class FV_OT_open_model(bpy.types.Operator):
             plan = tool.plan(props, opening=True)
             found = core.open_plan(sess, plan, tool.BlenderScene(context.scene))
             props.cache_plan(plan)
-            model, origin = sess.model, -props.transform()[:3, 3]
+            model = sess.model
             return (
                 f"{props.model_label}: {model.schema}, {model.unit_name.lower()}, "
-                f"{len(found)} objects; scene origin at project {origin.round(3).tolist()} m."
+                f"{len(found)} objects; {core.describe_origin(props.transform())}."
             )
 
         return _attempt(self, action)
@@ -102,6 +118,7 @@ class FV_OT_load_capture(bpy.types.Operator):
 
     bl_idname = "fv.load_capture"
     bl_label = "Load Capture"
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -121,10 +138,12 @@ class FV_OT_load_capture(bpy.types.Operator):
 
 
 class FV_OT_register(bpy.types.Operator):
-    """Find the camera pose from the stakes and their observations in the capture"""
+    """Find the camera pose from the stakes and their observations in the capture, and show
+    the capture as a cloud in project coordinates with the stakes and their residuals"""
 
     bl_idname = "fv.register"
     bl_label = "Register"
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -144,10 +163,12 @@ class FV_OT_register(bpy.types.Operator):
         props = _props(context)
 
         def action():
-            reg = _session(context).register(
+            sess, _ = _follow(context)
+            reg = sess.register(
                 _path(props.stakes_path) or None, _path(props.obs_path), crs=props.stakes_crs
             )
             props.cache_registration(reg)
+            core.show_registration(sess, tool.BlenderScene(context.scene))
             rejected = f", rejected {', '.join(reg.rejected)}" if reg.rejected else ""
             return f"registered: RMS {1000 * reg.rms:.1f} mm{rejected}."
 
@@ -159,6 +180,7 @@ class FV_OT_use_active(bpy.types.Operator):
 
     bl_idname = "fv.use_active"
     bl_label = "Use Active Object"
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -176,6 +198,7 @@ class FV_OT_check(bpy.types.Operator):
 
     bl_idname = "fv.check"
     bl_label = "Check"
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -192,34 +215,45 @@ class FV_OT_check(bpy.types.Operator):
         return _why_not(cls, reason)
 
     def execute(self, context):
-        props, sess = _props(context), _session(context)
+        props = _props(context)
 
         def action():
             props.reset_results()
+            sess, plan = _follow(context)
             run = core.check_elements(
                 sess,
-                tool.plan(props),
+                plan,
                 tool.BlenderScene(context.scene),
                 selected_elements(context),
                 tolerance=props.tolerance_m(),
+                isolate=props.isolate_checked,
             )
-            props.cache_run(run)
-            verdicts = [c.deviation.verdict for c in run.all_checks]
-            failed, unseen = verdicts.count("FAIL"), verdicts.count("NOT_MEASURED")
-            if not failed and not unseen:
-                return f"{len(verdicts)} checked, all within tolerance."
-            return f"{failed} of {len(verdicts)} checked elements exceed the tolerance" + (
-                f"; {unseen} not measured (too little seen)." if unseen else "."
-            )
+            props.cache_run(run, sess.run_token)
+            return _verdicts([c.deviation.verdict for c in run.all_checks])
 
         return _attempt(self, action)
 
 
+def _verdicts(verdicts: list[str]) -> str:
+    """The check's report: how many failed, were left open by the uncertainty, or unseen."""
+    failed, unseen = verdicts.count("FAIL"), verdicts.count("NOT_MEASURED")
+    open_ = verdicts.count("INCONCLUSIVE")
+    if not failed and not unseen and not open_:
+        return f"{len(verdicts)} checked, all within tolerance."
+    notes = [f"{open_} inconclusive (the tolerance lies within the uncertainty)"] if open_ else []
+    notes += [f"{unseen} not measured (too little seen)"] if unseen else []
+    return f"{failed} of {len(verdicts)} checked elements exceed the tolerance" + (
+        f"; {'; '.join(notes)}." if notes else "."
+    )
+
+
 class FV_OT_write_deviation(bpy.types.Operator):
-    """Write FV_AsBuiltDeviation on the checked elements of the open IFC (in memory)"""
+    """Write FV_AsBuiltDeviation on the checked elements of the open IFC (in memory; with
+    Bonsai, its project, as one step Bonsai's undo takes back)"""
 
     bl_idname = "fv.write_deviation"
     bl_label = "Write Deviation to IFC"
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -227,15 +261,18 @@ class FV_OT_write_deviation(bpy.types.Operator):
 
     def execute(self, context):
         def action():
-            psets = _session(context).write_deviation()
+            sess, plan = _follow(context)
+            psets = core.write_deviation(sess, plan)
             _props(context).annotated = True
-            return f"FV_AsBuiltDeviation written on {len(psets)} elements; save the IFC to keep it."
+            keep = "save the project in Bonsai" if plan.live else "save the IFC"
+            return f"FV_AsBuiltDeviation written on {len(psets)} elements; {keep} to keep it."
 
         return _attempt(self, action)
 
 
 class FV_OT_save_ifc(bpy.types.Operator, ExportHelper):
-    """Save the IFC (with the written deviation) as a new file"""
+    """Save the IFC (with the written deviation) as a new file, never over the open project
+    or an input"""
 
     bl_idname = "fv.save_ifc"
     bl_label = "Save IFC As…"
@@ -252,10 +289,11 @@ class FV_OT_save_ifc(bpy.types.Operator, ExportHelper):
         props = _props(context)
 
         def action():
-            inputs = tuple(
-                _path(p) for p in (props.capture_path, props.stakes_path, props.obs_path) if p
+            paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
+            sess, plan = _follow(context)
+            out = core.save_ifc(
+                sess, plan, self.filepath, inputs=tuple(_path(p) for p in paths if p)
             )
-            out = _session(context).save_ifc(self.filepath, inputs=inputs)
             return f"saved {out}."
 
         return _attempt(self, action)
@@ -266,6 +304,7 @@ class FV_OT_show_points(bpy.types.Operator):
 
     bl_idname = "fv.show_points"
     bl_label = "Show D-READ Points"
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -275,6 +314,7 @@ class FV_OT_show_points(bpy.types.Operator):
         props, sess = _props(context), _session(context)
 
         def action():
+            _follow(context)
             scene = tool.BlenderScene(context.scene)
             props.cache_points(
                 "DREAD", core.show_dread_points(sess, scene, selected_elements(context))
@@ -290,6 +330,7 @@ class FV_OT_show_targets(bpy.types.Operator):
 
     bl_idname = "fv.show_targets"
     bl_label = "Show Target Points"
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -299,6 +340,7 @@ class FV_OT_show_targets(bpy.types.Operator):
         props, sess = _props(context), _session(context)
 
         def action():
+            _follow(context)
             rows = core.show_targets(
                 sess,
                 tool.BlenderScene(context.scene),
@@ -333,7 +375,7 @@ class FV_OT_export_points(bpy.types.Operator, ExportHelper):
 
     def execute(self, context):
         def action():
-            core.export_points(_session(context), self.filepath)
+            core.export_points(_follow(context)[0], self.filepath)
             return f"wrote {self.filepath}."
 
         return _attempt(self, action)
@@ -352,8 +394,24 @@ class FV_OT_export_targets(bpy.types.Operator, ExportHelper):
 
     def execute(self, context):
         def action():
-            core.export_targets(_session(context), self.filepath)
+            core.export_targets(_follow(context)[0], self.filepath)
             return f"wrote {self.filepath}."
+
+        return _attempt(self, action)
+
+
+class FV_OT_clear(bpy.types.Operator):
+    """Take the check out of the scene: objects get their own colours back, the views their
+    shading, hidden elements show again, and the cloud, outlines, camera and points go"""
+
+    bl_idname = "fv.clear"
+    bl_label = "Clear"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        def action():
+            core.clear_scene(tool.BlenderScene(context.scene))
+            return "the check's colours and objects are taken out of the scene."
 
         return _attempt(self, action)
 
@@ -370,4 +428,5 @@ classes = (
     FV_OT_show_targets,
     FV_OT_export_points,
     FV_OT_export_targets,
+    FV_OT_clear,
 )

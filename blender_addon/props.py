@@ -1,13 +1,15 @@
 """The add-on's settings and cached results, on the Scene as ``scene.framevision``.
 
 What the panel shows is cached here by the operators, after each ``core`` step, through the
-``cache_*`` methods (``draw()`` reads it and computes nothing). Lengths are metres. The project → scene transform is kept as JSON text: Blender's
-float properties are float32, too coarse for a far model's offset.
+``cache_*`` methods (``draw()`` reads it and computes nothing). Lengths are metres. The
+project → scene transform is kept as JSON text: Blender's float properties are float32, too
+coarse for a far model's offset.
 """
 
 from __future__ import annotations
 
 import json
+import math
 
 import bpy
 import numpy as np
@@ -33,6 +35,14 @@ class FV_Result(bpy.types.PropertyGroup):
     hausdorff: FloatProperty(name="Hausdorff", unit="LENGTH", precision=4)
     mean: FloatProperty(name="Mean", unit="LENGTH", precision=4)
     within: BoolProperty(name="Within tolerance")
+    verdict: StringProperty(name="Verdict", description="PASS, FAIL, INCONCLUSIVE, NOT_MEASURED")
+    uncertainty: FloatProperty(
+        name="Uncertainty",
+        unit="LENGTH",
+        precision=4,
+        default=-1.0,
+        description="the deviation's 95 % uncertainty (negative: not known)",
+    )
     state: StringProperty(name="State")
     member: BoolProperty(name="Member")
 
@@ -98,6 +108,15 @@ class FV_SceneProps(bpy.types.PropertyGroup):
     results: CollectionProperty(type=FV_Result)
     result_index: IntProperty()
     checked_tolerance: FloatProperty(name="Checked with", unit="LENGTH", precision=3)
+    run_token: StringProperty(name="Listed check", description="names the listed check's run")
+    isolate_checked: BoolProperty(
+        name="Isolate checked",
+        description="hide the plan's elements the check did not measure (Clear shows them again)",
+    )
+    saved_shading: StringProperty(
+        name="Shading before the check",
+        description="JSON: each view's colour type before Check switched it to object colours",
+    )
     annotated: BoolProperty(name="Deviation written")
     points: CollectionProperty(type=FV_Point)
     point_index: IntProperty()
@@ -150,20 +169,29 @@ class FV_SceneProps(bpy.types.PropertyGroup):
             row.rejected = name in registration.rejected
         self.reset_results()
 
-    def cache_run(self, run) -> None:
-        """A row per checked element (assemblies first, then their members) and the
-        tolerance the legend shows."""
+    def cache_run(self, run, token: str = "") -> None:
+        """A row per checked element (assemblies first, then their members), the tolerance
+        the legend shows, and ``token`` (the session's ``run_token``). A row's uncertainty is
+        the deviation's when it has a finite one (negative otherwise)."""
+        from . import core
+
         self.reset_results()
         for element in run.elements:
             for check in (element, *element.members):
+                deviation = check.deviation
                 row = self.results.add()
                 row.name = f"{check.ifc_class} {check.name or check.global_id}"
                 row.global_id, row.ifc_class = check.global_id, check.ifc_class
-                row.hausdorff, row.mean = check.deviation.hausdorff, check.deviation.mean
-                row.within = check.deviation.within_tolerance
-                row.state = check.deviation.state
+                row.hausdorff, row.mean = deviation.hausdorff, deviation.mean
+                row.within = deviation.within_tolerance
+                row.verdict = deviation.verdict
+                uncertainty = getattr(deviation, "uncertainty", None)
+                known = uncertainty is not None and math.isfinite(uncertainty)
+                row.uncertainty = uncertainty if known else -1.0
+                row.state = core.color_state(deviation)
                 row.member = check is not element
         self.checked_tolerance = run.tolerance
+        self.run_token = token
 
     def cache_points(self, kind: str, rows) -> None:
         """Replace the listed points of ``kind`` ("DREAD", "TARGET") by ``rows``
@@ -180,6 +208,7 @@ class FV_SceneProps(bpy.types.PropertyGroup):
 
     def reset_results(self) -> None:
         self.results.clear()
+        self.run_token = ""
         self.annotated = False
 
 

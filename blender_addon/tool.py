@@ -6,10 +6,16 @@ in a scene. Every point placed in Blender comes from the library in float64, pro
 and is moved into the scene frame by a (4, 4) project → scene transform before it becomes
 float32 (see ``core`` for the choice of origin). Objects made here live in the "FrameVision"
 collection; showing a new result replaces the previous one.
+
+What the add-on changes on objects that are not its own (Bonsai's) it can take back: an
+object's own colour is kept in its ``fv_color`` property while the add-on colours it, an object
+it hid carries ``fv_hidden``, and the views' shading it switched is kept on the Scene
+(``FV_SceneProps.saved_shading``); :meth:`BlenderScene.restore` puts all of it back.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -23,21 +29,34 @@ from . import core
 
 COLLECTION = "FrameVision"
 PLAN = "FV plan"
+CAPTURE = "FV capture"
 RESULTS = "FV as-built"
 POINTS = "FV points"
 #: core's layers → collection names.
-LAYERS = {"plan": PLAN, "as-built": RESULTS, "points": POINTS}
+LAYERS = {"plan": PLAN, "capture": CAPTURE, "as-built": RESULTS, "points": POINTS}
 OUTLINE_COLOR = (0.0, 0.25, 1.0, 1.0)
 PLANE_COLOR = (0.0, 0.75, 0.9, 1.0)
 TARGET_COLOR = (0.55, 0.0, 0.75, 1.0)
 DREAD_COLOR = (0.05, 0.05, 0.05, 1.0)
+CLOUD_COLOR = (0.55, 0.62, 0.70, 1.0)
+STAKE_COLOR = (0.85, 0.10, 0.65, 1.0)
+OBSERVED_COLOR = (0.0, 0.80, 0.85, 1.0)
+LABEL_COLOR = (0.08, 0.08, 0.08, 1.0)
 #: Point kinds → (layer, colour, marker radius in metres or None). Plane points are many and
-#: only shown in the viewport; planned points get a small sphere each so they show in renders.
+#: only shown in the viewport; the cloud, the stakes and the planned points get a small sphere
+#: each, so they show in object mode and in renders.
 POINT_STYLES = {
     "plane": ("as-built", PLANE_COLOR, None),
+    "cloud": ("capture", CLOUD_COLOR, 0.004),
+    "stake": ("capture", STAKE_COLOR, 0.015),
+    "observed": ("capture", OBSERVED_COLOR, 0.01),
     "dread": ("points", DREAD_COLOR, 0.008),
     "target": ("points", TARGET_COLOR, 0.012),
 }
+#: Height of a stake's label (metres) and how far above the stake it stands.
+LABEL_SIZE, LABEL_RISE = 0.04, 0.03
+#: Custom properties the add-on leaves on objects that are not its own (see above).
+OWN_COLOR_KEY, HIDDEN_KEY, MATERIAL_KEY = "fv_color", "fv_hidden", "fv_material"
 GUID_KEY = "ifc_global_id"
 
 #: Clip range of the cameras, metres: nearer than a depth camera measures (D4xx: from about
@@ -83,13 +102,23 @@ def forget_on_load(_filepath) -> None:
     forget_sessions()
 
 
+@persistent
+def forget_undone(*_args) -> None:
+    """After an undo or redo: a session whose results the panel no longer lists (the check
+    was undone) forgets them, so Write never puts on the IFC what the panel does not show."""
+    for scene in bpy.data.scenes:
+        found = _SESSIONS.get(scene.session_uid)
+        if found is not None and found.run_token != scene.framevision.run_token:
+            found.forget_run()
+
+
 def plan(props, *, opening: bool = False):
     """The plan tool: Bonsai's project when Bonsai has one loaded and it is being opened
     (``opening``) or was opened, else the IFC file at ``props.model_path``."""
-    path = bpy.path.abspath(props.model_path) if props.model_path else ""
     bonsai = bonsai_tool()
     if bonsai is not None and (opening or props.bonsai):
-        return BonsaiPlan(bonsai, path)
+        return BonsaiPlan(bonsai, props.id_data)
+    path = bpy.path.abspath(props.model_path) if props.model_path else ""
     return StandalonePlan(props.id_data, path)
 
 
@@ -125,19 +154,28 @@ class StandalonePlan:
     def get_element(self, obj) -> str | None:
         return element_of(obj, bonsai_tool())
 
+    def edit(self, name: str, action):
+        return action()  # the add-on's own file: Blender's undo step is the operator's
+
+
+#: What the plan's path reads as for a Bonsai project never saved (nothing on disk to guard).
+UNSAVED = "(unsaved Bonsai project)"
+
 
 class BonsaiPlan:
     """The plan as Bonsai's live project: its own ifcopenshell file (not a copy) and its
-    objects, placed at Bonsai's false origin. The add-on calls three things of Bonsai's:
-    ``Ifc.get()``, ``Ifc.get_object(element)`` and ``Ifc.get_entity(obj)``."""
+    objects, placed at Bonsai's false origin. Each call asks Bonsai again (``Ifc.get()``,
+    ``Ifc.get_path()``): Bonsai replaces its file on Save As, revert and reload. Edits run as
+    Bonsai's IFC operations (``Ifc.Operator``); objects are ``Ifc.get_object(element)`` and
+    ``Ifc.get_entity(obj)``; the false origin is Bonsai's georeference settings."""
 
     live = True
 
-    def __init__(self, bonsai, path: str):
-        self.bonsai, self.path = bonsai, path or "bonsai-project.ifc"
+    def __init__(self, bonsai, scene):
+        self.bonsai, self.scene = bonsai, scene
 
     def get_path(self) -> str:
-        return self.path
+        return self.bonsai.Ifc.get_path() or ""
 
     def get_label(self) -> str:
         return "Bonsai project"
@@ -145,10 +183,10 @@ class BonsaiPlan:
     def get_model(self):
         from fv_bim.model import model_of_file
 
-        return model_of_file(self.bonsai.Ifc.get(), self.path)
+        return model_of_file(self.bonsai.Ifc.get(), self.get_path() or UNSAVED)
 
     def get_transform(self, model) -> np.ndarray:
-        return bonsai_transform(self.bonsai, model)
+        return bonsai_transform(self.scene, model.unit_scale)
 
     def show(self, model, transform: np.ndarray) -> dict:
         return bonsai_objects(self.bonsai, model)  # Bonsai shows its project itself
@@ -158,6 +196,9 @@ class BonsaiPlan:
 
     def get_element(self, obj) -> str | None:
         return element_of(obj, self.bonsai)
+
+    def edit(self, name: str, action):
+        return bonsai_edit(self.bonsai, name, action)
 
 
 class BlenderScene:
@@ -176,11 +217,47 @@ class BlenderScene:
     def color_objects(self, objects: dict, states: dict, *, materials: bool) -> None:
         color_objects(objects, states, materials=materials)
 
+    def show_colors(self) -> None:
+        props = self.scene.framevision
+        if not props.saved_shading:  # a second check keeps the user's shading of the first
+            props.saved_shading = json.dumps(shadings(self.scene))
+        for shading in _shading_settings(self.scene).values():
+            shading.color_type = "OBJECT"
+
+    def isolate(self, objects) -> None:
+        hide = {obj.name for obj in objects}
+        shown = bpy.context.view_layer.objects  # hiding is the view layer's (H, Alt+H)
+        for obj in shown:
+            if obj.get(HIDDEN_KEY) and obj.name not in hide:
+                obj.hide_set(False)
+                del obj[HIDDEN_KEY]
+        for obj in objects:
+            if obj.name in shown and not obj.hide_get():
+                obj.hide_set(True)
+                obj[HIDDEN_KEY] = True
+
+    def has_surface(self, obj) -> bool:
+        return obj is not None and obj.type == "MESH"
+
+    def restore(self) -> None:
+        color_objects({}, {}, materials=False)
+        self.isolate([])
+        props = self.scene.framevision
+        if props.saved_shading:
+            settings = _shading_settings(self.scene)
+            for key, color_type in json.loads(props.saved_shading).items():
+                if key in settings:
+                    settings[key].color_type = color_type
+            props.saved_shading = ""
+        for layer in ("capture", "as-built", "points"):
+            self.clear(layer)
+
     def clear(self, layer: str) -> None:
         collection(self.scene, LAYERS[layer], clear=True)
 
-    def show_outline(self, name: str, loops):
-        return _wire(name, loops, collection(self.scene, RESULTS))
+    def show_outline(self, name: str, loops, *, state: str | None = None):
+        color = OUTLINE_COLOR if state is None else core.STATE_COLORS[state]
+        return _wire(name, loops, collection(self.scene, RESULTS), color=color)
 
     def show_points(self, name: str, points: np.ndarray, *, kind: str):
         layer, color, radius = POINT_STYLES[kind]
@@ -189,8 +266,33 @@ class BlenderScene:
             _remove_named(target, name)
         return point_object(name, points, target, color=color, radius=radius)
 
+    def show_labels(self, name: str, points: np.ndarray, texts):
+        target = collection(self.scene, CAPTURE)
+        return [
+            _label(f"{name} {text}", text, point, target)
+            for point, text in zip(np.asarray(points).reshape(-1, 3), texts, strict=True)
+        ]
+
     def show_camera(self, matrix: np.ndarray, lens: dict):
         return camera_object(matrix, lens, collection(self.scene, RESULTS))
+
+
+def _shading_settings(scene) -> dict:
+    """Every shading whose colour type decides what the user sees of ``scene``: each 3D view
+    ("screen/area/space") and the scene's own (Workbench renders); by a stable key."""
+    found = {"scene": scene.display.shading}
+    for screen in bpy.data.screens:
+        for a, area in enumerate(screen.areas):
+            for s, space in enumerate(area.spaces):
+                if space.type == "VIEW_3D":
+                    found[f"{screen.name}/{a}/{s}"] = space.shading
+    return found
+
+
+def shadings(scene) -> dict:
+    """Each 3D view's colour type (and the scene's, "scene"), by :func:`_shading_settings`'s
+    keys: what Check switches and Clear gives back."""
+    return {key: shading.color_type for key, shading in _shading_settings(scene).items()}
 
 
 def bonsai_tool():
@@ -207,37 +309,40 @@ def bonsai_tool():
     return tool if tool.Ifc.get() is not None else None
 
 
-def bonsai_transform(tool, model) -> np.ndarray:
-    """(4, 4) project → scene transform as Bonsai placed the model (its false origin).
-
-    Read off the first product Bonsai has an object for: the object's world matrix against the
-    product's placement (float64, :func:`fv_bim.model.placement_matrix`). The rotation is
-    snapped to exact when it is within 1e-6 of a rotation Bonsai would use (float32 rounding of
-    a far placement's axes would otherwise move points by decimetres); with no object, the
-    identity.
-    """
-    from fv_bim.model import placement_matrix
-
-    for product in model.file.by_type("IfcProduct"):
-        obj = tool.Ifc.get_object(product)
-        if obj is None or getattr(product, "ObjectPlacement", None) is None:
-            continue
-        world = np.array(obj.matrix_world, np.float64)
-        placed = placement_matrix(model, product)
-        rotation = world[:3, :3] @ placed[:3, :3].T
-        rotation = _snap_rotation(rotation)
-        transform = np.eye(4)
-        transform[:3, :3] = rotation
-        transform[:3, 3] = world[:3, 3] - rotation @ placed[:3, 3]
-        return transform
-    return np.eye(4)
+def bonsai_transform(scene, unit_scale: float) -> np.ndarray:
+    """(4, 4) float64 project → scene transform as Bonsai placed the model: its false origin,
+    exactly as Bonsai keeps it in ``scene.BIMGeoreferenceProperties`` (the offset as text, in
+    project units, and the scene's x axis as abscissa and ordinate; ``unit_scale`` is metres
+    per project unit). The identity when Bonsai set no false origin."""
+    georeference = scene.BIMGeoreferenceProperties
+    if not georeference.has_blender_offset:
+        return np.eye(4)
+    offset = [
+        float(georeference.blender_offset_x),
+        float(georeference.blender_offset_y),
+        float(georeference.blender_offset_z),
+    ]
+    x_axis = (
+        float(georeference.blender_x_axis_abscissa),
+        float(georeference.blender_x_axis_ordinate),
+    )
+    return core.origin_transform(np.array(offset) * unit_scale, x_axis)
 
 
-def _snap_rotation(rotation: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(rotation)
-    rotation = u @ vt
-    rounded = np.round(rotation)
-    return np.where(np.abs(rotation - rounded) < 1e-6, rounded, rotation)
+def bonsai_edit(tool, name: str, action):
+    """Run ``action()`` as one of Bonsai's IFC operations (a ``tool.Ifc.Operator`` named
+    ``name``): inside Bonsai's transaction, so Bonsai's undo takes it back, the project is
+    marked as changed and Bonsai's panels reload their data. Returns ``action()``'s result."""
+
+    class Edit(tool.Ifc.Operator):
+        bl_idname = name
+
+        def _execute(self, context):
+            self.result = action()
+
+    edit = Edit()
+    edit.execute(bpy.context)
+    return edit.result
 
 
 def collection(scene, name: str = COLLECTION, *, clear: bool = False):
@@ -339,13 +444,26 @@ def element_of(obj, tool=None) -> str | None:
 
 def color_objects(objects: dict, states: dict, *, materials: bool) -> None:
     """Object colour per state (Workbench "Object" colour); with ``materials`` also a state
-    material (our own objects only: Bonsai's materials are the IFC's styles)."""
+    material (our own objects only: Bonsai's materials are the IFC's styles). The first time
+    an object is coloured its own colour is kept (``fv_color``); an object coloured before and
+    not in ``objects`` gets it back, and loses the state material it got."""
+    chosen = {obj.name for obj in objects.values()}
+    for obj in bpy.data.objects:
+        if OWN_COLOR_KEY in obj and obj.name not in chosen:
+            obj.color = obj[OWN_COLOR_KEY]
+            del obj[OWN_COLOR_KEY]
+            if obj.get(MATERIAL_KEY):
+                obj.data.materials.clear()
+                del obj[MATERIAL_KEY]
     for global_id, obj in objects.items():
         state = states.get(global_id, "unchecked")
+        if OWN_COLOR_KEY not in obj:
+            obj[OWN_COLOR_KEY] = list(obj.color)
         obj.color = core.STATE_COLORS[state]
         if materials and obj.type == "MESH":
             obj.data.materials.clear()
             obj.data.materials.append(_material(f"FV {state}", core.STATE_COLORS[state]))
+            obj[MATERIAL_KEY] = True
 
 
 def _remove_named(target, name: str) -> None:
@@ -365,7 +483,7 @@ def _material(name: str, rgba) -> bpy.types.Material:
     return material
 
 
-def _wire(name: str, loops, target, *, radius: float = 0.008):
+def _wire(name: str, loops, target, *, color, radius: float = 0.008):
     """A closed poly curve per loop, beveled so it also shows in renders."""
     curve = bpy.data.curves.new(name, "CURVE")
     curve.dimensions = "3D"
@@ -377,10 +495,29 @@ def _wire(name: str, loops, target, *, radius: float = 0.008):
             point.co = (x, y, z, 1.0)
         spline.use_cyclic_u = True
     obj = bpy.data.objects.new(name, curve)
-    obj.color = OUTLINE_COLOR
-    curve.materials.append(_material("FV as-built", OUTLINE_COLOR))
+    obj.color = color
+    curve.materials.append(_material(_color_name(color), color))
     target.objects.link(obj)
     return obj
+
+
+def _label(name: str, text: str, point, target):
+    """A text standing upright above ``point`` (scene frame), facing the front (-y)."""
+    curve = bpy.data.curves.new(name, "FONT")
+    curve.body, curve.size, curve.align_x = text, LABEL_SIZE, "CENTER"
+    curve.materials.append(_material("FV label", LABEL_COLOR))
+    obj = bpy.data.objects.new(name, curve)
+    obj.location = Vector(np.asarray(point, np.float64).tolist()) + Vector((0, 0, LABEL_RISE))
+    obj.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    obj.color = LABEL_COLOR
+    target.objects.link(obj)
+    return obj
+
+
+def _color_name(color) -> str:
+    """The material name of an outline colour: "FV as-built", or the state's ("FV near")."""
+    states = {rgba: state for state, rgba in core.STATE_COLORS.items()}
+    return f"FV {states[tuple(color)]}" if tuple(color) in states else "FV as-built"
 
 
 def point_object(name: str, points: np.ndarray, target, *, color, radius: float | None = None):
@@ -464,10 +601,12 @@ def render(
     engine: str = "WORKBENCH",
     width: int = 480,
     height: int | None = None,
+    color_type: str = "OBJECT",
     inputs: tuple = (),
 ) -> Path:
     """Render ``scene`` from ``camera`` to a PNG at ``path`` (atomically); Workbench with object
-    colours, or Cycles on the CPU with few samples."""
+    colours (or another of the 3D view's colour types, such as the "MATERIAL" of Bonsai's
+    views), or Cycles on the CPU with few samples."""
     from fv_vision.output import atomic_path
 
     size = camera.get("resolution")
@@ -493,7 +632,7 @@ def render(
         render_settings.engine = "BLENDER_WORKBENCH"
         shading = scene.display.shading
         shading.light = "STUDIO"
-        shading.color_type = "OBJECT"
+        shading.color_type = color_type
         shading.show_object_outline = True
         shading.show_cavity = False
     if scene.world is None:

@@ -23,8 +23,11 @@ STATE_ICONS = {
 }
 
 
+CLOUD_ICON = _icon("OUTLINER_OB_POINTCLOUD", "POINTCLOUD_DATA")
+
+
 class FV_UL_results(bpy.types.UIList):
-    """Element, Hausdorff, mean, within tolerance."""
+    """Element, Hausdorff (± its uncertainty when known), mean, verdict."""
 
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0):
         row = layout.row(align=True)
@@ -33,9 +36,10 @@ class FV_UL_results(bpy.types.UIList):
             icon=STATE_ICONS.get(item.state, "NONE"),
         )
         measured = item.state != "unmeasured"
-        row.label(text=f"{1000 * item.hausdorff:.1f}" if measured else "-")
+        spread = f" ± {1000 * item.uncertainty:.1f}" if item.uncertainty >= 0 else ""
+        row.label(text=f"{1000 * item.hausdorff:.1f}{spread}" if measured else "-")
         row.label(text=f"{1000 * item.mean:.1f}" if measured else "-")
-        row.label(text=("yes" if item.within else "NO") if measured else "not measured")
+        row.label(text=item.verdict)
 
 
 class FV_UL_residuals(bpy.types.UIList):
@@ -99,6 +103,7 @@ def _registration(layout, props):
     row.operator("fv.register")
     if props.registered:
         row.label(text=f"RMS {1000 * props.registration_rms:.1f} mm")
+        box.label(text="Cloud and stakes in the scene (FV capture)", icon=CLOUD_ICON)
         box.template_list(
             "FV_UL_residuals", "", props, "residuals", props, "residual_index", rows=3
         )
@@ -111,10 +116,13 @@ def _check(layout, props):
     row.prop(props, "element_guid")
     row.operator("fv.use_active", text="", icon="RESTRICT_SELECT_OFF")
     box.prop(props, "tolerance")
-    box.operator("fv.check", icon="PLAY")
+    box.prop(props, "isolate_checked")
+    row = box.row(align=True)
+    row.operator("fv.check", icon="PLAY")
+    row.operator("fv.clear", icon="X")
     if len(props.results):
         header = box.row(align=True)
-        for title in ("element", "Hausdorff mm", "mean mm", "within"):
+        for title in ("element", "Hausdorff mm", "mean mm", "verdict"):
             header.label(text=title)
         box.template_list("FV_UL_results", "", props, "results", props, "result_index", rows=4)
     row = box.row(align=True)

@@ -16,7 +16,7 @@ from conftest import REPO, SAMPLE_MODELS
 
 from blender_addon import core
 from fv_bim.dread import points_csv, points_json
-from fv_bim.model import open_model
+from fv_bim.model import model_of_file, open_model
 from fv_bim.results import STATES
 from fv_bim.targets import targets_csv, targets_json
 from fv_vision.errors import FvError
@@ -28,7 +28,8 @@ OFFSET = np.array([-12.0, -5.0, -3.0])
 
 
 class FakePlan:
-    """A plan whose objects are strings "object <GlobalId>"; records its calls."""
+    """A plan whose objects are strings: "object <GlobalId>" for a product with a body, "empty
+    <GlobalId>" for one without (as Bonsai shows assemblies); records its calls."""
 
     def __init__(self, model, *, transform=None, live=False):
         self.model, self.live, self.calls = model, live, []
@@ -52,10 +53,17 @@ class FakePlan:
         return self.get_objects(model)
 
     def get_objects(self, model):
-        return {p.GlobalId: f"object {p.GlobalId}" for p in model.file.by_type("IfcMember")}
+        return {
+            p.GlobalId: f"{'object' if p.Representation else 'empty'} {p.GlobalId}"
+            for p in model.file.by_type("IfcProduct")
+        }
 
     def get_element(self, obj):
-        return obj.removeprefix("object ") if obj else None
+        return obj.split(" ", 1)[1] if obj else None
+
+    def edit(self, name, action):
+        self.calls.append(("edit", name))
+        return action()
 
 
 class FakeScene:
@@ -74,12 +82,28 @@ class FakeScene:
     def color_objects(self, objects, states, *, materials):
         self.calls.append(("color_objects", objects, states, materials))
 
+    def show_colors(self):
+        self.calls.append(("show_colors",))
+
+    def isolate(self, objects):
+        self.calls.append(("isolate", list(objects)))
+
+    def has_surface(self, obj):
+        return obj is not None and obj.startswith("object")
+
+    def restore(self):
+        self.calls.append(("restore",))
+
     def clear(self, layer):
         self.calls.append(("clear", layer))
 
-    def show_outline(self, name, loops):
-        self.calls.append(("show_outline", name, loops))
+    def show_outline(self, name, loops, *, state=None):
+        self.calls.append(("show_outline", name, loops, state))
         return name
+
+    def show_labels(self, name, points, texts):
+        self.calls.append(("show_labels", name, points, list(texts)))
+        return [f"{name} {text}" for text in texts]
 
     def show_points(self, name, points, *, kind):
         self.calls.append(("show_points", name, points, kind))
@@ -164,11 +188,17 @@ def test_check_colours_the_plan_and_shows_the_run_in_the_scene_frame(registered,
     assert objects == plan.get_objects(registered.model) and materials  # the add-on's own objects
     assert states == core.element_states(registered.model, run)
     assert states[SQUARE] == "within"
-    assert scene.calls[1] == ("clear", "as-built")  # the previous check's objects go first
-    [(_, name, loops)] = scene.made("show_outline")
-    assert name == "FV as-built square frame"
+    assert ("isolate", []) in scene.calls and not scene.made("show_colors")  # own materials show
+    first = scene.calls.index(("clear", "as-built"))  # the previous check's objects go first
+    assert first < min(scene.calls.index(c) for c in scene.made("show_outline"))
+    [(_, name, loops, state), (_, marker, planned, marker_state)] = scene.made("show_outline")
+    assert (name, state) == ("FV as-built square frame", None)
     for shown, measured in zip(loops, run.elements[0].measured_loops, strict=True):
         assert np.allclose(shown, _moved(measured), atol=1e-9)
+    # The frame has no object of its own: its planned outline in its state's colour marks it.
+    assert (marker, marker_state) == ("FV planned square frame", "within")
+    for shown, loop in zip(planned, run.elements[0].planned_loops, strict=True):
+        assert np.allclose(shown, _moved(loop), atol=1e-9)
     [(_, name, points, kind)] = scene.made("show_points")
     assert (name, kind) == ("FV plane square frame", "plane") and 100 < len(points) <= 5000
     [(_, matrix, lens)] = scene.made("show_camera")
@@ -176,15 +206,61 @@ def test_check_colours_the_plan_and_shows_the_run_in_the_scene_frame(registered,
     assert lens == core.camera_lens(registered.capture.intrinsics)
 
 
-def test_bonsais_objects_keep_their_materials(registered):
+def test_bonsais_checked_objects_only_are_coloured_and_the_views_show_it(registered):
     plan, scene = FakePlan(registered.model, live=True), FakeScene()
     core.check_elements(registered, plan, scene, [SQUARE], tolerance=0.02)
-    [(_, _, _, materials)] = scene.made("color_objects")
+    [(_, objects, states, materials)] = scene.made("color_objects")
     assert not materials  # Bonsai's materials are the IFC's styles
+    members = {m.GlobalId for m in registered.model.file.by_type("IfcMember")}
+    assert set(objects) == members | {SQUARE}  # stakes, site, storey: left as they were
+    assert scene.made("show_colors") == [("show_colors",)]  # Bonsai's views colour by material
+
+
+def test_isolate_hides_the_plans_unchecked_objects(registered):
+    plan, scene = FakePlan(registered.model, live=True), FakeScene()
+    core.check_elements(registered, plan, scene, [SQUARE], tolerance=0.02, isolate=True)
+    [(_, hidden)] = scene.made("isolate")
+    stakes = {f"object {a.GlobalId}" for a in registered.model.file.by_type("IfcAnnotation")}
+    assert stakes <= set(hidden) and f"empty {SQUARE}" not in hidden
+    assert not {f"object {m.GlobalId}" for m in registered.model.file.by_type("IfcMember")} & set(
+        hidden
+    )
+    core.clear_scene(scene)
+    assert scene.calls[-1] == ("restore",)
+
+
+def test_registration_shows_the_cloud_and_the_stakes_with_their_residuals(registered, offset):
+    from fv_bim.georef import stakes_from_model
+
+    scene = FakeScene(offset)
+    shown = core.show_registration(registered, scene)
+    assert scene.calls[0] == ("clear", "capture")  # the previous registration's objects go
+    [cloud, surveyed, observed] = scene.made("show_points")
+    assert shown["cloud"] == cloud[1] == "FV capture cloud" and cloud[3] == "cloud"
+    assert 10_000 < len(cloud[2]) <= core.CLOUD_POINTS
+    # The cloud is the capture in project coordinates: the frame's face is in it, where planned.
+    face = registered.check([SQUARE], tolerance=0.02).elements[0].planned_loops[0]
+    normal = np.cross(face[1] - face[0], face[2] - face[0])
+    points = cloud[2] - OFFSET
+    on_face = points[np.abs((points - face[0]) @ (normal / np.linalg.norm(normal))) < 0.005]
+    assert len(on_face) > 500
+    low, high = face.min(axis=0) - 0.05, face.max(axis=0) + 0.05
+    assert np.mean(np.all((on_face >= low) & (on_face <= high), axis=1)) > 0.9
+    # Surveyed stakes where the model has them, observed ones their residual away.
+    residuals = registered.registration.residuals
+    names = list(residuals)
+    model_stakes = stakes_from_model(registered.model)
+    assert np.allclose(surveyed[2] - OFFSET, [model_stakes[n] for n in names], atol=1e-9)
+    distances = np.linalg.norm(surveyed[2] - observed[2], axis=1)
+    assert np.allclose(distances, [residuals[n] for n in names], atol=1e-9)
+    [(_, _, at, texts)] = scene.made("show_labels")
+    assert texts == [f"{n} {1000 * residuals[n]:.1f} mm" for n in names]
+    assert np.allclose(at, surveyed[2])
 
 
 def test_parts_take_their_assemblys_state_and_the_rest_is_unchecked(square_model):
-    checked = types.SimpleNamespace(global_id=SQUARE, deviation=types.SimpleNamespace(state="near"))
+    deviation = types.SimpleNamespace(state="near", verdict="FAIL")
+    checked = types.SimpleNamespace(global_id=SQUARE, deviation=deviation)
     states = core.element_states(square_model, types.SimpleNamespace(all_checks=[checked]))
     members = [m.GlobalId for m in square_model.file.by_type("IfcMember")]
     assert {states[m] for m in members} == {"near"} and states[SQUARE] == "near"
@@ -239,13 +315,16 @@ def test_each_step_says_which_step_comes_first(square_model, tmp_path):
 
 
 def test_register_is_the_librarys_register_capture(registered, monkeypatch):
+    import dataclasses
+
     import fv_bim.register
 
+    session = dataclasses.replace(registered)  # the shared session keeps its registration
     calls = []
     monkeypatch.setattr(
         fv_bim.register, "register_capture", lambda *a, **kw: calls.append((a, kw)) or "pose"
     )
-    assert registered.register("s.csv", "o.csv", crs="map", similarity=True) == "pose"
+    assert session.register("s.csv", "o.csv", crs="map", similarity=True) == "pose"
     [(args, kwargs)] = calls
     assert args == (registered.model, registered.capture)
     assert kwargs["depth"] is registered.depth
@@ -284,3 +363,84 @@ def test_an_aggregation_cycle_is_refused_not_walked_for_ever(tmp_path):
     model = open_model(path)
     with pytest.raises(ModelError, match="leads back to itself"):
         core.element_states(model, types.SimpleNamespace(all_checks=()))
+
+
+@pytest.fixture
+def own_check(registered):
+    """The square frame checked on a model of its own (tests change it), with the shared
+    capture and registration."""
+    session = core.Session(capture=registered.capture, depth=registered.depth)
+    session.model = open_model(SAMPLE_MODELS / "square_extrusion.ifc")
+    session.registration = registered.registration
+    session.check([SQUARE], tolerance=0.02)
+    return session
+
+
+def test_a_live_plan_is_looked_up_again_at_every_step(own_check, square_model):
+    live = FakePlan(square_model, live=True)
+    run = own_check.run
+    core.follow_plan(own_check, live)
+    assert own_check.model is square_model and own_check.run is run  # results stay
+    own = FakePlan(open_model(SAMPLE_MODELS / "square_extrusion.ifc"))
+    core.follow_plan(own_check, own)
+    assert own_check.model is square_model and own.calls == []  # the add-on's own file stays
+
+
+def test_write_is_one_edit_of_the_plan_found_by_globalid(own_check, square_model):
+    plan = FakePlan(square_model, live=True)
+    core.follow_plan(own_check, plan)  # Bonsai reloaded: the same project, another file object
+    psets = core.write_deviation(own_check, plan)
+    assert ("edit", "fv.write_deviation") in plan.calls and len(psets) == 5
+    from fv_bim.writeback import read_deviation
+
+    assert read_deviation(square_model, SQUARE)["HausdorffDistance"] == pytest.approx(
+        own_check.run.elements[0].deviation.hausdorff, abs=1e-9
+    )
+
+
+def test_write_is_refused_when_the_plan_changed_since_the_check(own_check):
+    model = own_check.model
+    stud = next(m for m in model.file.by_type("IfcMember") if m.Name == "stud 1")
+    point = stud.ObjectPlacement.RelativePlacement.Location
+    x, y, z = point.Coordinates
+    point.Coordinates = (x + 0.05 / model.unit_scale, y, z)
+    plan = FakePlan(open_model(SAMPLE_MODELS / "square_extrusion.ifc"), live=True)
+    plan.model = model_of_file(model.file, model.path)  # placements read again, not cached
+    core.follow_plan(own_check, plan)
+    with pytest.raises(FvError, match=r"plan changed since the check \(stud 1: .*run Check again"):
+        core.write_deviation(own_check, plan)
+    from fv_bim.writeback import read_deviation
+
+    assert read_deviation(model, SQUARE) is None  # nothing written
+    model.file.remove(stud)
+    with pytest.raises(
+        FvError, match=r"\(stud 1, 3hYVfvu9bMtRgUEn0Jdi0D:|\(3hYVfvu9bMtRgUEn0Jdi0D"
+    ):
+        core.write_deviation(own_check, plan)
+
+
+def test_save_refuses_the_open_project_and_the_inputs(own_check, tmp_path):
+    from fv_vision.errors import OutputError
+
+    project = str(own_check.model.path)
+    with pytest.raises(OutputError, match="Bonsai's open project"):
+        core.save_ifc(own_check, FakePlan(own_check.model, live=True), project)
+    with pytest.raises(OutputError, match="overwrite an input"):
+        core.save_ifc(own_check, FakePlan(own_check.model), project)
+    obs = tmp_path / "obs.ifc"
+    obs.write_text("not mine")
+    with pytest.raises(OutputError, match="overwrite an input"):
+        core.save_ifc(own_check, FakePlan(own_check.model), obs, inputs=(str(obs),))
+    out = core.save_ifc(own_check, FakePlan(own_check.model, live=True), tmp_path / "new.ifc")
+    assert open_model(out).by_guid(SQUARE).Name == "square frame"
+
+
+def test_the_scene_origin_turns_with_bonsais_false_origin():
+    x_axis = (0.995788774458495, 0.09167724179123496)  # IOSfiles_large_offset.ifc in Bonsai
+    origin = np.array([114502.766318516, 1185944.009, 0.0])
+    transform = core.origin_transform(origin, x_axis)
+    assert np.allclose(core.to_scene(transform, origin), 0.0, atol=1e-9)
+    assert np.allclose(transform[:3, :3] @ transform[:3, :3].T, np.eye(3), atol=1e-15)
+    along = core.to_scene(transform, origin + [*x_axis, 0.0])
+    assert np.allclose(along, [np.hypot(*x_axis), 0.0, 0.0], atol=1e-9)
+    assert "turned 5.2601° about the vertical" in core.describe_origin(transform)

@@ -1,5 +1,6 @@
 """The Blender add-on with the bpy module (headless): panel flow, colours, IFC, .blend, render,
-the built zip, Bonsai's path (against tests/bonsai_standin.py) and a far-away model."""
+the built zip, Bonsai's path (against tests/bonsai_standin.py, on bpy 5.0; real Bonsai in
+tests/test_bonsai_real.py) and a far-away model."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ bpy = pytest.importorskip("bpy", reason="the bpy module (pip install bpy==5.0.*)
 import blender_addon  # noqa: E402
 from blender_addon import core, operators, tool, ui  # noqa: E402
 from fv_bim.dread import points_csv, trace_element  # noqa: E402
-from fv_bim.model import open_model  # noqa: E402
+from fv_bim.model import open_model, placement_matrix  # noqa: E402
 from fv_bim.results import STATE_LABELS, STATES, deviation_state  # noqa: E402
 from fv_bim.targets import targets_csv, targets_json  # noqa: E402
 from fv_bim.writeback import read_deviation  # noqa: E402
@@ -108,14 +109,14 @@ def test_panel_check_fills_the_results_and_registration(square):
 def test_plan_objects_are_coloured_by_their_own_deviation(scene):
     props = _load_sample(scene, "rectangle_extrusion.ifc", "rectangle_stud_25mm")
     props.element_guid = RECTANGLE
-    props.tolerance = 0.012  # stud 2 is ~27 mm off: beyond twice this; stud 3 ~6 mm: within
+    props.tolerance = 0.012  # stud 2 is ~26 mm off: beyond twice this
     assert bpy.ops.fv.check() == {"FINISHED"}
     run = tool.session(scene).run
     objects = tool.plan_objects()
-    states = {
-        c.global_id: deviation_state(c.deviation.hausdorff, 0.012) for c in run.elements[0].members
-    }
-    assert set(states.values()) >= {"within", "beyond"}
+    states = {c.global_id: core.color_state(c.deviation) for c in run.elements[0].members}
+    stud = max(run.elements[0].members, key=lambda c: c.deviation.hausdorff)
+    assert deviation_state(stud.deviation.hausdorff, 0.012) == "beyond"
+    assert states[stud.global_id] == "beyond" and len(set(states.values())) > 1
     for global_id, state in states.items():
         assert tuple(objects[global_id].color) == pytest.approx(core.STATE_COLORS[state], abs=1e-6)
         assert objects[global_id].data.materials[0].name == f"FV {state}"
@@ -261,18 +262,23 @@ def test_render_from_the_registered_camera_shows_the_coloured_frame(square, tmp_
     assert abs(xs.mean() / 240 - 0.5) < 0.25 and abs(ys.mean() / 136 - 0.5) < 0.25
 
 
-def test_bonsai_project_is_used_and_annotated(scene, monkeypatch):
+def test_bonsai_project_is_used_coloured_and_annotated(scene, monkeypatch):
+    # The Bonsai path on bpy 5.0, against the stand-in; tests/test_bonsai_real.py runs it in
+    # real Bonsai 0.8.1 (bpy 4.2).
     import bonsai_standin
 
     model = open_model(SAMPLE_MODELS / "square_extrusion.ifc")
-    false_origin = np.array([12.0, 5.0, 3.0])
-    objects = bonsai_standin.place_like_bonsai(model, false_origin)
-    bonsai_standin.install(monkeypatch, model.file, objects)
+    false_origin, x_axis = np.array([12.0, 5.0, 3.0]), (0.6, 0.8)
+    objects = bonsai_standin.place_like_bonsai(model, false_origin, x_axis)
+    bonsai_standin.install(monkeypatch, model, objects, false_origin=false_origin, x_axis=x_axis)
     props = _load_sample(scene, "square_extrusion.ifc", "square_ok")
     assert props.bonsai and props.model_label == "Bonsai project"
-    assert np.allclose(props.transform()[:3, 3], -false_origin, atol=1e-6)
+    transform = props.transform()
+    assert np.allclose(transform, core.origin_transform(false_origin, x_axis), atol=1e-12)
     assert not bpy.data.collections.get(tool.PLAN) or not bpy.data.collections[tool.PLAN].objects
+    assert "FV stakes surveyed" in bpy.data.objects and "FV capture cloud" in bpy.data.objects
     member = next(g for g in objects if model.by_guid(g).is_a("IfcMember"))
+    stake = next(g for g in objects if model.by_guid(g).is_a("IfcAnnotation"))
     bpy.context.view_layer.objects.active = objects[member]
     assert bpy.ops.fv.use_active() == {"FINISHED"} and props.element_guid == member
     props.element_guid = SQUARE
@@ -280,11 +286,48 @@ def test_bonsai_project_is_used_and_annotated(scene, monkeypatch):
     sess = tool.session(scene)
     assert sess.model.file is model.file  # Bonsai's own file, not a copy
     assert tuple(objects[member].color) == pytest.approx(core.STATE_COLORS["within"])
+    assert tuple(objects[stake].color) == pytest.approx((1, 1, 1, 1))  # not checked: as it was
+    assert scene.display.shading.color_type == "OBJECT"
     outline = bpy.data.objects["FV as-built square frame"].data.splines[0]
-    shown = np.array([p.co[:3] for p in outline.points]) + false_origin
+    shown = core.to_scene(np.linalg.inv(transform), np.array([p.co[:3] for p in outline.points]))
     assert np.abs(shown - sess.run.elements[0].measured_loops[0]).max() < 1e-5
+    assert tuple(bpy.data.objects["FV planned square frame"].color) == pytest.approx(
+        core.STATE_COLORS["within"]
+    )  # the frame, an object without a surface in Bonsai, is marked by its planned outline
     assert bpy.ops.fv.write_deviation() == {"FINISHED"}
+    assert bonsai_standin.Ifc.edits == ["fv.write_deviation"]  # one of Bonsai's IFC operations
     assert read_deviation(sess.model, SQUARE)["WithinTolerance"] is True
+    with pytest.raises(RuntimeError, match="is Bonsai's open project"):
+        bpy.ops.fv.save_ifc(filepath=str(model.path))
+    assert bpy.ops.fv.clear() == {"FINISHED"}
+    assert tuple(objects[member].color) == pytest.approx((1, 1, 1, 1))
+    assert scene.display.shading.color_type == "MATERIAL" and not props.saved_shading
+    assert "FV as-built square frame" not in bpy.data.objects
+
+
+def test_isolate_checked_hides_the_rest_until_clear(scene, monkeypatch):
+    import bonsai_standin
+
+    model = open_model(SAMPLE_MODELS / "square_extrusion.ifc")
+    objects = bonsai_standin.place_like_bonsai(model, (0.0, 0.0, 0.0))
+    bonsai_standin.install(monkeypatch, model, objects)
+    props = _load_sample(scene, "square_extrusion.ifc", "square_ok")
+    props.element_guid, props.isolate_checked = SQUARE, True
+    assert bpy.ops.fv.check() == {"FINISHED"}
+    checked = {SQUARE, *(m.GlobalId for m in model.file.by_type("IfcMember"))}
+    hidden = {g for g, obj in objects.items() if obj.hide_get()}
+    assert hidden == set(objects) - checked and len(hidden) == 8  # stakes and spatial elements
+    assert bpy.ops.fv.clear() == {"FINISHED"}
+    assert not any(obj.hide_get() for obj in objects.values())
+
+
+def test_an_undone_check_is_not_written(square):
+    sess = tool.session(square)
+    square.framevision.run_token = "an earlier check"  # what an undo restores on the Scene
+    tool.forget_undone(square)
+    assert sess.run is None
+    with pytest.raises(RuntimeError, match="Run Check first"):
+        bpy.ops.fv.write_deviation()
 
 
 def test_far_model_lands_where_its_elements_are(scene, monkeypatch):
@@ -300,14 +343,18 @@ def test_far_model_lands_where_its_elements_are(scene, monkeypatch):
         shown = np.array([v.co for v in obj.data.vertices], np.float64)
         nearest = np.linalg.norm(planned[:, None] - shown[None], axis=2).min(axis=1)
         assert nearest.max() < 0.001
-    # Bonsai's false origin is read back exactly from its objects, also this far out.
-    bonsai_standin = pytest.importorskip("bonsai_standin")
-    false_origin = np.round(origin) + [0.25, -0.5, 0.0]
-    objects = bonsai_standin.place_like_bonsai(model, false_origin)
-    bonsai_standin.install(monkeypatch, model.file, objects)
-    transform = tool.bonsai_transform(sys.modules["bonsai.tool"], model)
-    assert np.array_equal(transform[:3, :3], np.eye(3))
-    assert np.abs(transform[:3, 3] + false_origin).max() < 1e-3
+    # Bonsai's false origin, turned as Bonsai turns it for this file, read exactly from its
+    # georeference settings: the objects' placements carried through it land where Bonsai
+    # put them (tests/test_bonsai_real.py compares real Bonsai's meshes).
+    import bonsai_standin
+
+    false_origin, x_axis = np.round(origin) + [0.25, -0.5, 0.0], (0.995788774458495, 0.0916772418)
+    objects = bonsai_standin.place_like_bonsai(model, false_origin, x_axis)
+    bonsai_standin.install(monkeypatch, model, objects, false_origin=false_origin, x_axis=x_axis)
+    transform = tool.bonsai_transform(scene, model.unit_scale)
+    for global_id, obj in objects.items():
+        placed = transform @ placement_matrix(model, model.by_guid(global_id))
+        assert np.abs(np.array(obj.matrix_world) - placed).max() < 1e-4
 
 
 @pytest.fixture(scope="module")

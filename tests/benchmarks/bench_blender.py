@@ -12,13 +12,22 @@ runs on this machine (other processes share its cores; the best run is the least
 - ``batch``: ``python blender_addon/batch.py -- ...`` on the same sample with ``--out``,
   ``--blend`` and ``--render`` (Workbench, 480 x 272), start-up of Python and Blender included;
   beside it ``fv check`` on the same input. Target for the batch run: under 10 s.
+- ``bonsai``: the panel in real Bonsai 0.8.1 on bpy 4.2 (``tests/bonsai_session.py``'s
+  ``project`` scenario, one Bonsai per process, the venv of ``tests/bonsai_env.py``) on the
+  rectangle frame: each step the best of ``--repeats`` sessions, ``bonsai_start_s`` the start of
+  Blender with Bonsai and the add-on. Its peer, ``rectangle_check_operator_s``, is Check on the
+  same frame without Bonsai (bpy 5.0, this process), measured in the same run; both are a
+  session's second Check. Left out when ``../shared/bonsai`` is absent.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -29,6 +38,8 @@ REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "sample_models"
 CAPTURES = SAMPLES / "captures"
 GUID = "2wm$rOUkDVYxf97ugwTJKF"
+RECTANGLE = ("rectangle_extrusion.ifc", "rectangle_stud_25mm", "0phgXNje1PWPPAgyrtMffC")
+SESSION = REPO / "tests" / "bonsai_session.py"
 LIMITS = {"check_operator_s": 5.0, "batch_s": 10.0}
 
 
@@ -46,19 +57,21 @@ def best_of(repeats: int, run) -> float:
     return timed(repeats, run)[1]
 
 
-def panel(repeats: int) -> dict:
+def panel(repeats: int, sample=("square_extrusion.ifc", "square_ok", GUID)) -> dict:
     import bpy
 
     sys.path.insert(0, str(REPO))
     import blender_addon
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    blender_addon.register()
+    if not hasattr(bpy.types.Scene, "framevision"):
+        blender_addon.register()
+    model, capture, guid = sample
     props = bpy.context.scene.framevision
-    props.model_path = str(SAMPLES / "square_extrusion.ifc")
-    props.capture_path = str(CAPTURES / "square_ok.npz")
-    props.obs_path = str(CAPTURES / "square_ok.obs.csv")
-    props.element_guid = GUID
+    props.model_path = str(SAMPLES / model)
+    props.capture_path = str(CAPTURES / f"{capture}.npz")
+    props.obs_path = str(CAPTURES / f"{capture}.obs.csv")
+    props.element_guid = guid
     steps = {
         "open_model_s": bpy.ops.fv.open_model,
         "load_capture_s": bpy.ops.fv.load_capture,
@@ -115,6 +128,33 @@ def batch(repeats: int) -> dict:
         return {"batch_s": best_of(repeats, run_batch), "fv_check_s": best_of(repeats, run_fv)}
 
 
+def bonsai(repeats: int) -> dict:
+    """Each step of the project scenario in real Bonsai, the best of ``repeats`` sessions."""
+    sys.path.insert(0, str(REPO / "tests"))
+    import bonsai_env
+
+    if not (bonsai_env.KIT / "setup.sh").is_file():
+        print(f"bonsai: left out, no kit at {bonsai_env.KIT}")
+        return {}
+    python = bonsai_env.ensure_venv()
+    best: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="fv-bench-bonsai-") as tmp:
+        for _ in range(repeats):
+            subprocess.run(
+                [str(python), str(SESSION), "project", f"{tmp}/p.json", "--renders", tmp],
+                env=dict(os.environ, PYTHONPATH=str(REPO)),
+                check=True,
+                capture_output=True,
+            )
+            for step, seconds in json.loads(Path(f"{tmp}/p.json").read_text())["seconds"].items():
+                best[step] = min(best.get(step, math.inf), seconds)
+    return {
+        "bonsai_" + re.sub(r"\W+", "_", step).strip("_") + "_s": seconds
+        for step, seconds in best.items()
+        if not step.startswith("render")  # renders are the docs', not the panel's
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -124,6 +164,12 @@ def main() -> int:
         os.environ.setdefault("BLENDER_USER_RESOURCES", f"{home}/res")
         os.environ.setdefault("XDG_CACHE_HOME", f"{home}/cache")
         figures = {**batch(args.repeats), **panel(args.repeats)}
+        figures["rectangle_check_operator_s"] = panel(args.repeats, RECTANGLE)["check_operator_s"]
+        figures |= bonsai(args.repeats)
+        if "bonsai_fv_check_again_s" in figures:
+            figures["bonsai_check_ratio"] = (
+                figures["bonsai_fv_check_again_s"] / figures["rectangle_check_operator_s"]
+            )
     import bpy
 
     from fv_vision.output import write_json
@@ -135,7 +181,9 @@ def main() -> int:
     }
     for name, value in figures.items():
         limit = LIMITS.get(name)
-        shown = f"{value:.2f} s" if isinstance(value, float) else value
+        shown = value
+        if isinstance(value, float):
+            shown = f"{value:.2f}" + ("" if name.endswith("_ratio") else " s")
         print(f"{name:<24} {shown}" + (f"  (target < {limit:g} s)" if limit else ""))
     write_json(args.out / "blender.json", figures)
     return 0 if all(figures[k] < v for k, v in LIMITS.items()) else 1
