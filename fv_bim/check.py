@@ -39,10 +39,11 @@ from shapely.ops import polylabel
 
 from fv_vision.camera import NoiseModel
 from fv_vision.capture import Capture
-from fv_vision.errors import ElementError, FvError, FvWarning
+from fv_vision.errors import ElementError, FvError, FvWarning, StakeError
 from fv_vision.extract import Extraction, extract_frame
 from fv_vision.filters import filter_capture
 from fv_vision.noise import noise_model
+from fv_vision.outline import edge_noise_px
 from fv_vision.plane import PlaneRegion, grow_plane
 
 from .deviation import measure_deviation
@@ -60,6 +61,7 @@ from .match import (
 )
 from .model import Model, whole_of
 from .results import CheckRun, ElementCheck, Registration, flatten_checks
+from .uncertainty import corner_covariances, deviation_uncertainty
 
 __all__ = [
     "check_capture",
@@ -152,7 +154,7 @@ def check_files(
     model_path,
     capture_path,
     *,
-    obs_path,
+    obs_path=None,
     stakes_path=None,
     stakes_crs: str = "project",
     elements: Sequence[str] = (),
@@ -164,7 +166,9 @@ def check_files(
     """The whole check from files: open, filter, register with the stakes, check.
 
     Stakes come from ``stakes_path`` (a stakes CSV, ``stakes_crs`` "project" or "map") or,
-    without it, from the model's ``IfcAnnotation`` stakes. ``sensor`` names the camera's
+    without it, from the model's ``IfcAnnotation`` stakes. They are observed as ``obs_path``
+    says (an observations CSV) or, without one, found by their markers (the stakes CSV's
+    marker column) in the capture's infrared or colour image (:mod:`fv_bim.find_stakes`). ``sensor`` names the camera's
     noise model (``--sensor``). Nothing is written; returns the model (to write the
     deviations into) and the run.
     """
@@ -178,15 +182,20 @@ def check_files(
     capture = load_capture(capture_path)
     model_of_noise, why = noise_model(capture, sensor=sensor)
     depth = filter_capture(capture, sensor=model_of_noise)
-    registration = register_capture(
-        model,
-        capture,
-        depth=depth,
-        obs_path=obs_path,
-        stakes_path=stakes_path,
-        stakes_crs=stakes_crs,
-        similarity=similarity,
-    )
+    if obs_path is None:
+        registration = _register_by_markers(
+            model, capture, depth, model_of_noise, stakes_path, stakes_crs, similarity
+        )
+    else:
+        registration = register_capture(
+            model,
+            capture,
+            depth=depth,
+            obs_path=obs_path,
+            stakes_path=stakes_path,
+            stakes_crs=stakes_crs,
+            similarity=similarity,
+        )
     run = check_capture(
         model,
         capture,
@@ -198,6 +207,31 @@ def check_files(
         sensor=model_of_noise,
     )
     return model, dataclasses.replace(run, noise=why)
+
+
+def _register_by_markers(model, capture, depth, sensor, stakes_path, stakes_crs, similarity):
+    """The registration from the stakes' markers found in the capture (no observations
+    file): each found tag's centre and its sigma, weighed with the depth there."""
+    from .find_stakes import find_stakes
+    from .register import register
+    from .stakes import read_stake_markers, read_stakes, sightings
+
+    if stakes_path is None:
+        raise StakeError(
+            "no observations: give --obs O.csv, or a stakes CSV (--stakes) whose marker column "
+            "names each stake's AprilTag, to find them in the capture."
+        )
+    found = find_stakes(capture, read_stake_markers(stakes_path))
+    seen = sightings(
+        found.observations,
+        depth,
+        capture.intrinsics,
+        sensor=sensor,
+        frames=capture.frames,
+        sigma_px=found.sigma_px,
+    )
+    surveyed = read_stakes(stakes_path, crs=stakes_crs, model=model)
+    return register(seen, surveyed, intrinsics=capture.intrinsics, similarity=similarity)
 
 
 def write_outputs(
@@ -255,7 +289,7 @@ class _Context:
                 "check that element instead: its members get their own figures."
             )
         guided = self._measure(region, face)
-        members = self._members(element, face, guided, by_member)
+        members = self._members(element, face, region, guided, by_member)
         return self._guided_check(element, face, region, guided, members=members)
 
     def check_seed(self, seed: tuple[int, int]) -> ElementCheck:
@@ -380,6 +414,7 @@ class _Context:
             planned_vertices=len(matched),
             coverage=guided.coverage,
             reason=guided.reason,
+            seen_on=region,
             planned_loops=guided.planned_loops,
             measured_loops=measured_loops,
             planned_px=tuple(self._to_pixels(loop) for loop in guided.planned_loops),
@@ -390,7 +425,7 @@ class _Context:
         )
 
     def _members(
-        self, element, face: FacePolygon, guided: GuidedFace, by_member: dict
+        self, element, face: FacePolygon, region: PlaneRegion, guided: GuidedFace, by_member: dict
     ) -> list[ElementCheck]:
         """Each member's own check: from its share of the frame's corners when its face is in
         the frame's plane, else measured on its own face."""
@@ -401,7 +436,8 @@ class _Context:
             if member.GlobalId == element.GlobalId:  # a member is no member of itself
                 continue
             if member.GlobalId in face.group.members:
-                check = self._share_check(member, face, guided, shares.get(member.GlobalId))
+                share = shares.get(member.GlobalId)
+                check = self._share_check(member, face, region, guided, share)
             else:
                 check = self._own_face_check(member, face, by_member.get(member.GlobalId, []))
             if check is not None:
@@ -409,7 +445,12 @@ class _Context:
         return checks
 
     def _share_check(
-        self, member, face: FacePolygon, guided: GuidedFace, on_member: MemberVertices | None
+        self,
+        member,
+        face: FacePolygon,
+        region: PlaneRegion,
+        guided: GuidedFace,
+        on_member: MemberVertices | None,
     ) -> ElementCheck:
         """A member in the frame's plane: the frame's measured corners on its face, each
         displacement split by the member's edges through the corner (``MemberVertices``)."""
@@ -433,6 +474,7 @@ class _Context:
             planned_vertices=len(on_member.indices),
             coverage=coverage,
             reason=reason,
+            seen_on=region,
             planned_loops=own_loops,
         )
 
@@ -559,6 +601,7 @@ class _Context:
                     member_planned,
                     planned_vertices=len(on_member.indices),
                     reason="not found",
+                    seen_on=extraction.region,
                     planned_loops=tuple(
                         next(f.loops for f in face.group.faces if f.member == member_id)
                     ),
@@ -575,6 +618,7 @@ class _Context:
             planned_vertices=len(planned),
             coverage=_paired_coverage(planned_loops, pairs.planned_index),
             reason="not found",
+            seen_on=extraction.region,
             planned_loops=tuple(planned_loops),
             measured_loops=tuple(loops),
             planned_px=tuple(self._to_pixels(loop) for loop in planned_loops),
@@ -594,11 +638,12 @@ class _Context:
         planned_vertices,
         coverage=None,
         reason=None,
+        seen_on: PlaneRegion | None = None,
         **drawn,
     ) -> ElementCheck:
         """The check of ``entity`` from its matched vertices (``measured[i]`` is the as-built
-        ``planned[i]``), drawn in ``face``'s frame; ``drawn`` are the other ElementCheck
-        fields (loops, pixels, seed, region, members)."""
+        ``planned[i]``), measured on the region ``seen_on`` and drawn in ``face``'s frame;
+        ``drawn`` are the other ElementCheck fields (loops, pixels, seed, region, members)."""
         deviation = measure_deviation(
             measured,
             planned,
@@ -609,6 +654,7 @@ class _Context:
             planned_vertices=planned_vertices,
             coverage=coverage,
             reason=reason,
+            uncertainty=self._uncertainty(measured, planned, seen_on),
         )
         return ElementCheck(
             global_id=entity.GlobalId,
@@ -620,6 +666,19 @@ class _Context:
             face_origin=face.origin,
             face_axes=face.axes,
             **drawn,
+        )
+
+    def _uncertainty(self, measured, planned, region: PlaneRegion | None) -> float:
+        """The 95 % half-width of the Hausdorff distance of these matched vertices, metres:
+        their corners' noise on ``region`` and the registration's (NaN with no vertices)."""
+        if region is None or not len(measured):
+            return math.nan
+        intrinsics = self.capture.intrinsics
+        camera = self.registration.to_camera(np.asarray(measured, np.float64))
+        noise = edge_noise_px(region.mask, intrinsics, region.normal, region.d, region.rms)
+        corners = corner_covariances(camera, intrinsics, region.normal, region.d, noise)
+        return deviation_uncertainty(
+            camera, corners, planned, self.registration.matrix, self.registration.covariance
         )
 
     def _to_pixels(self, loop: np.ndarray) -> np.ndarray:

@@ -46,6 +46,7 @@ def measure_deviation(
     planned_vertices: int | None = None,
     coverage: float | None = None,
     reason: str | None = None,
+    uncertainty: float = math.nan,
 ) -> Deviation:
     """The deviation of paired vertices: ``measured[i]`` is the as-built ``planned[i]``.
 
@@ -53,8 +54,10 @@ def measure_deviation(
     Hausdorff distance, mean and RMS are over them (a vertex the capture did not see is
     unmeasured, never guessed). planned_vertices : how many vertices the planned outline has
     (default M). coverage : the share of the planned outline's
-    length that was measured, 0–1 (default: the share of planned vertices matched). reason : why too little was seen, for the report
-    (occluded, out of view, not found).
+    length that was measured, 0–1 (default: the share of planned vertices matched). reason :
+    why too little was seen, for the report (occluded, out of view, not found). uncertainty :
+    metres, the 95 % half-width of the Hausdorff distance (:mod:`fv_bim.uncertainty`); NaN
+    when unknown.
     """
     measured = np.asarray(measured, np.float64).reshape(-1, 3)
     planned = np.asarray(planned, np.float64).reshape(-1, 3)
@@ -76,4 +79,5 @@ def measure_deviation(
         planned_vertices=int(planned_vertices),
         coverage=None if coverage is None else float(coverage),
         reason=reason,
+        uncertainty=float(uncertainty),
     )

@@ -19,7 +19,7 @@ Example:
     ...                np.ones((4, 4)), (frame,), 0.02, when)
     >>> report = report_json(run)
     >>> report["passed"], report["summary"], report["elements"][0]["HausdorffDistance"]
-    (True, {'elements': 1, 'within_tolerance': 1, 'verdicts': {'PASS': 1, 'FAIL': 0, 'NOT_MEASURED': 0}}, 0.012)
+    (True, {'elements': 1, 'within_tolerance': 1, 'verdicts': {'PASS': 1, 'FAIL': 0, 'INCONCLUSIVE': 0, 'NOT_MEASURED': 0}}, 0.012)
 """
 
 from __future__ import annotations
@@ -110,32 +110,37 @@ def format_run(run: CheckRun) -> str:
         + (f", rejected {', '.join(reg.rejected)}" if reg.rejected else ""),
         *([f"noise model: {run.noise}"] if run.noise else []),
         "",
-        f"{'element':<44} {'Hausdorff':>9} {'mean':>6} {'RMS':>6} {'offset x, y, z (mm)':>22}  "
-        f"within {tol_mm:g} mm",
+        f"{'element':<44} {'Hausdorff':>9} {'±95%':>5} {'mean':>6} {'RMS':>6} "
+        f"{'offset x, y, z (mm)':>22}  within {tol_mm:g} mm",
     ]
     for element in run.elements:
         for check, indent in ((element, ""), *((m, "  ") for m in element.members)):
             d = check.deviation
             label = f"{indent}{check.ifc_class} {check.name or check.global_id}"[:44]
             offset = " ".join(_mm(c, 6) for c in d.offset)
-            if not d.measured:
-                verdict = f"not measured ({d.reason or 'too little seen'})"
-            else:
-                verdict = "yes" if d.within_tolerance else f"NO ({d.state})"
+            verdict = {
+                "NOT_MEASURED": f"not measured ({d.reason or 'too little seen'})",
+                "INCONCLUSIVE": "inconclusive (the tolerance is inside the ±95% band)",
+                "PASS": "yes",
+            }.get(d.verdict, f"NO ({d.state})")
             lines.append(
-                f"{label:<44} {_mm(d.hausdorff, 9)} {_mm(d.mean, 6)} "
+                f"{label:<44} {_mm(d.hausdorff, 9)} {_mm(d.uncertainty, 5)} {_mm(d.mean, 6)} "
                 f"{_mm(d.rms, 6)} {offset:>22}  {verdict}"
             )
     checks = run.all_checks
-    failed = [c for c in checks if c.deviation.verdict == "FAIL"]
-    unseen = [c for c in checks if c.deviation.verdict == "NOT_MEASURED"]
+    counts = {v: sum(c.deviation.verdict == v for c in checks) for v in VERDICTS}
     lines.append("")
-    if not failed and not unseen:
+    if counts["PASS"] == len(checks):
         lines.append("PASS: every checked element is within tolerance")
     else:
-        parts = [f"{len(failed)} of {len(checks)} checked elements exceed {tol_mm:g} mm"] * bool(
-            failed
-        ) + [f"{len(unseen)} not measured (too little seen for a verdict)"] * bool(unseen)
+        parts = [
+            *[f"{counts['FAIL']} of {len(checks)} checked elements exceed {tol_mm:g} mm"]
+            * bool(counts["FAIL"]),
+            *[f"{counts['INCONCLUSIVE']} inconclusive (within their uncertainty of it)"]
+            * bool(counts["INCONCLUSIVE"]),
+            *[f"{counts['NOT_MEASURED']} not measured (too little seen for a verdict)"]
+            * bool(counts["NOT_MEASURED"]),
+        ]
         lines.append("FAIL: " + "; ".join(parts))
     return "\n".join(lines)
 

@@ -302,8 +302,11 @@ def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
     dev = element.deviation
     ok = dev.verdict == "PASS" and not moved and not unseen
     failed = dev.verdict == "FAIL" or moved
-    pill = "PASS" if ok else "FAIL" if failed else "NOT MEASURED"
+    open_ = dev.verdict == "INCONCLUSIVE" and not failed
+    pill = "PASS" if ok else "FAIL" if failed else "INCONCLUSIVE" if open_ else "NOT MEASURED"
+    pill_class = "ok" if ok else "open" if open_ else "bad"
     own = "within" if dev.within_tolerance else "beyond"
+    band = f" ±{_mm(dev.uncertainty)} (95%)" if math.isfinite(dev.uncertainty) else ""
     note = ""
     if moved:
         note = "Members beyond the tolerance: " + ", ".join(_e(_label(m)) for m in moved) + ". "
@@ -321,8 +324,9 @@ def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
     )
     if dev.measured:
         headline = (
-            f"Hausdorff <b>{_mm(dev.hausdorff)}</b> ({own} ±{_mm(tolerance)}); "
-            f"offset {_vector_mm(dev.offset)}; {measured}"
+            f"Hausdorff <b>{_mm(dev.hausdorff)}</b>{band} ({own} ±{_mm(tolerance)}"
+            + ("; the tolerance lies inside the band, so the capture cannot decide" * open_)
+            + f"); offset {_vector_mm(dev.offset)}; {measured}"
         )
     else:
         headline = (
@@ -341,7 +345,7 @@ def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
     )
     return f"""
 <section class="element">
-  <h2><span class="pill {"ok" if ok else "bad"}">{pill}</span>
+  <h2><span class="pill {pill_class}">{pill}</span>
     {_e(_label(element))}
     <small>{_e(element.ifc_class)} · <code>{_e(element.global_id)}</code></small></h2>
   <p class="headline">{headline}
@@ -377,14 +381,20 @@ def _banner(run: CheckRun, within: int, total: int) -> str:
     reg = run.registration
     used = len(reg.residuals) - len(reg.rejected)
     rejected = f"; left out as wrong: {', '.join(map(_e, reg.rejected))}" if reg.rejected else ""
-    verdict = "PASS" if ok else "FAIL"
+    verdicts = [c.deviation.verdict for c in run.all_checks]
+    open_ = not ok and "FAIL" not in verdicts and "INCONCLUSIVE" in verdicts
+    verdict = "PASS" if ok else "INCONCLUSIVE" if open_ else "FAIL"
     line = (
         f"all {total} checked elements within ±{_mm(run.tolerance)}"
         if ok
+        else f"{verdicts.count('INCONCLUSIVE')} of {total} checked elements within their "
+        f"uncertainty of ±{_mm(run.tolerance)}, none beyond it"
+        if open_
         else f"{total - within} of {total} checked elements beyond ±{_mm(run.tolerance)}"
     )
+    style = "ok" if ok else "open" if open_ else "bad"
     return (
-        f'<header class="banner {"ok" if ok else "bad"}"><h1>{verdict}: {line}</h1>'
+        f'<header class="banner {style}"><h1>{verdict}: {line}</h1>'
         f"<p>{_e(_name_of_path(run.model_path))} · capture {_e(_name_of_path(run.capture_path))} · "
         f"registration RMS {_mm(reg.rms)} from {used} stakes{rejected}</p></header>"
     )
@@ -395,25 +405,30 @@ def _table(run: CheckRun) -> str:
     for element in run.elements:
         for check, member in ((element, False), *((m, True) for m in element.members)):
             dev = check.deviation
-            ok = dev.within_tolerance
+            verdict = dev.verdict
             colour = tolerance_color(dev.hausdorff, run.tolerance) if dev.measured else "inherit"
-            word = ("yes" if ok else "no") if dev.measured else "not measured"
+            word = {"NOT_MEASURED": "not measured", "INCONCLUSIVE": "inconclusive"}.get(
+                verdict, verdict.lower()
+            )
+            pill = {"PASS": "ok", "INCONCLUSIVE": "open"}.get(verdict, "bad")
             rows.append(
                 f'<tr class="{"member" if member else "assembly"}">'
                 f"<td>{_e(_label(check))}<br><small>{_e(check.ifc_class)} · "
                 f"<code>{_e(check.global_id)}</code></small></td>"
                 f'<td class="num" style="color:{colour}">'
                 f"<b>{_mm(dev.hausdorff, unit=False)}</b></td>"
+                f'<td class="num">{_mm(dev.uncertainty, unit=False)}</td>'
                 f'<td class="num">{_mm(dev.mean, unit=False)}</td>'
                 f'<td class="num">{_mm(dev.rms, unit=False)}</td>'
                 f'<td class="num">{_vector_mm(dev.offset, unit=False)}</td>'
                 f'<td class="num">{dev.matched_vertices} of {dev.planned_vertices}</td>'
-                f'<td><span class="pill {"ok" if ok else "bad"}">{word}</span>'
+                f'<td><span class="pill {pill}">{word}</span>'
                 "</td></tr>"
             )
     return (
-        "<table><thead><tr><th>Element</th><th>Hausdorff mm</th><th>Mean mm</th><th>RMS mm</th>"
-        "<th>Offset x, y, z mm</th><th>Vertices measured</th><th>Within tolerance</th></tr></thead>"
+        "<table><thead><tr><th>Element</th><th>Hausdorff mm</th><th>± 95% mm</th>"
+        "<th>Mean mm</th><th>RMS mm</th><th>Offset x, y, z mm</th><th>Vertices measured</th>"
+        "<th>Verdict</th></tr></thead>"
         f"<tbody>{''.join(rows)}</tbody></table>"
     )
 
@@ -562,7 +577,7 @@ body{font:15px/1.45 system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:
 background:#f6f7f9}
 main{max-width:1120px;margin:0 auto;padding:0 20px 40px}
 .banner{padding:18px 28px;color:#fff}
-.banner.ok{background:#1a7f37}.banner.bad{background:#c62828}
+.banner.ok{background:#1a7f37}.banner.bad{background:#c62828}.banner.open{background:#b26a00}
 .banner h1{margin:0;font-size:28px}.banner p{margin:6px 0 0;opacity:.92}
 h2{font-size:19px;margin:28px 0 8px}h2 small{font-weight:400;color:#555;font-size:13px}
 table{border-collapse:collapse;background:#fff;width:100%;font-size:14px}
@@ -572,7 +587,7 @@ tr.member td:first-child{padding-left:28px}tr.assembly td{font-weight:600}
 tr.assembly small,tr.member small{font-weight:400;color:#666}
 .pill{display:inline-block;padding:1px 9px;border-radius:10px;color:#fff;font-size:13px;
 font-weight:600}
-.pill.ok{background:#1a7f37}.pill.bad{background:#c62828}
+.pill.ok{background:#1a7f37}.pill.bad{background:#c62828}.pill.open{background:#b26a00}
 .element{background:#fff;border:1px solid #e3e5e8;border-radius:6px;padding:4px 18px 12px;
 margin-top:22px}
 .figures{display:flex;flex-wrap:wrap;gap:18px}figure{margin:0}

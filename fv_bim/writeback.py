@@ -52,7 +52,14 @@ from fv_vision.errors import FvError, FvWarning, ModelError, OutputError
 from fv_vision.output import atomic_path, check_output_path
 
 from .model import Model
-from .results import PSET_LENGTHS, PSET_NAME, Deviation, ElementCheck, flatten_checks
+from .results import (
+    PSET_LENGTHS,
+    PSET_NAME,
+    PSET_OPTIONAL_LENGTHS,
+    Deviation,
+    ElementCheck,
+    flatten_checks,
+)
 
 __all__ = [
     "annotate",
@@ -164,7 +171,7 @@ def pset_properties(model: Model, deviation: Deviation, *, label: str = "deviati
     properties: dict = {}
     for name in PSET_LENGTHS:
         metres = values[name]
-        if metres is None and not deviation.measured:
+        if metres is None and (not deviation.measured or name in PSET_OPTIONAL_LENGTHS):
             # Not measured: no figure is written (none is guessed), and an earlier check's
             # figure is taken out (edit_pset deletes a property set to None).
             properties[name] = None

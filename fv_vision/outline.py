@@ -358,6 +358,18 @@ def _resolved(contour: np.ndarray, fill_below: float, width: float) -> bool:
 
 def _lateral_noise(mask, intrinsics, normal, d, rms, options) -> float:
     """Pixels a straight edge of this region wanders: one pixel plus the depth noise seen across."""
+    return 1.0 + options.edge_sigmas * edge_noise_px(mask, intrinsics, normal, d, rms)
+
+
+def edge_noise_px(
+    mask: np.ndarray, intrinsics: Intrinsics, normal: np.ndarray, d: float, rms: float
+) -> float:
+    """How far, pixels (1 sigma), the depth noise moves a region's edges across the image.
+
+    The plane's RMS ``rms`` (metres) seen across an edge at a pixel's depth and obliquity,
+    the median over the region (mask (H, W) bool; plane ``normal . p + d = 0`` in the camera
+    frame). 0.0 when the plane is not in front of the camera.
+    """
     v, u = np.nonzero(mask[::4, ::4])
     rays = intrinsics.rays(4.0 * u, 4.0 * v)
     along = rays @ normal
@@ -369,7 +381,7 @@ def _lateral_noise(mask, intrinsics, normal, d, rms, options) -> float:
         return 0.0
     focal = 0.5 * (intrinsics.fx + intrinsics.fy)
     noise_px = rms * focal / (z[ok] * np.maximum(cos[ok], 0.1))
-    return 1.0 + options.edge_sigmas * float(np.median(noise_px))
+    return float(np.median(noise_px))
 
 
 # Gaps up to half the tolerance wide are closed: a closing of radius tolerance / 4. Wider

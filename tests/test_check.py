@@ -119,6 +119,31 @@ def test_exit_status_says_pass_or_fail(name, status, tmp_path, capsys):
     assert html.read_text().startswith("<!DOCTYPE html>")
 
 
+def test_a_tolerance_inside_the_band_is_inconclusive_and_fails_unless_accepted(
+    square_run, tmp_path, capsys
+):
+    _, run = square_run
+    frame = run.elements[0].deviation
+    assert frame.verdict == "PASS" and 0 < frame.uncertainty < 0.02
+    # A tolerance just above the measured figure lies inside its 95 % band.
+    tight = f"{1000 * (frame.hausdorff + frame.uncertainty / 3):.2f}mm"
+    args = check_args(
+        "square_ok", tmp_path, "--tolerance", tight, "--report", str(tmp_path / "r.json")
+    )
+    assert cli.main(args) == 1
+    printed = capsys.readouterr().out
+    assert "inconclusive" in printed and "FAIL: " in printed
+    entry = json.loads((tmp_path / "r.json").read_text())["elements"][0]
+    assert entry["Verdict"] == "INCONCLUSIVE" and entry["WithinTolerance"] is True
+    assert entry["DeviationUncertainty"] == pytest.approx(frame.uncertainty, rel=1e-6)
+    values = read_deviation(open_model(tmp_path / "out.ifc"), MANIFEST["square_ok"]["element"])
+    assert values["Verdict"] == "INCONCLUSIVE"
+    assert values["DeviationUncertainty"] == pytest.approx(frame.uncertainty, rel=1e-6)
+    accepted = check_args("square_ok", tmp_path, "--tolerance", tight, "--inconclusive", "pass")
+    (tmp_path / "out.ifc").unlink()
+    assert cli.main(accepted) == 0
+
+
 def test_checking_the_same_frame_by_seed_finds_the_same_element(tmp_path, capsys):
     entry = MANIFEST["square_ok"]
     args = check_args("square_ok", tmp_path)

@@ -46,7 +46,11 @@ def results():
 def test_each_framing_element_gets_the_verdict_its_true_deviation_deserves(name, results):
     *_, table = results(name)
     for row in table:
-        assert row["verdict"] == row["deserved"], row
+        # Stakes picked by hand (1 px) at 3 m leave a band of about ±20 mm: an 8 mm move
+        # against 30 mm can be INCONCLUSIVE, never FAIL; and the band covers the truth.
+        assert row["consistent"], row
+        if row["verdict"] == "INCONCLUSIVE":
+            assert abs(row["hausdorff_mm"] - row["true_max_mm"]) <= row["band_mm"], row
         if row["offset_error_mm"] is not None:
             assert row["offset_error_mm"] <= 5.0, row
 
@@ -83,9 +87,9 @@ def test_a_wall_wider_than_the_view_is_not_measured_and_no_far_pair_is_accepted(
 def test_an_ifc4x3_wall_is_checked_on_the_sheet_the_camera_sees(results):
     _, _, run, _ = results("bSI43 wall moved 8 mm")
     wall = run.elements[0]
-    assert wall.deviation.verdict == "PASS" and wall.deviation.coverage > 0.9
+    assert wall.deviation.verdict in ("PASS", "INCONCLUSIVE") and wall.deviation.coverage > 0.9
     members = {m.name: m.deviation for m in wall.members}
-    assert members["Panel Reverse"].verdict == "PASS"
+    assert members["Panel Reverse"].verdict in ("PASS", "INCONCLUSIVE")
     for hidden in ("Track", "Studs", "Panel Forward"):  # behind the sheet
         assert members[hidden].verdict == "NOT_MEASURED"
         assert members[hidden].reason in ("occluded", "not found")

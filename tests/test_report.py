@@ -205,7 +205,7 @@ def test_json_has_one_entry_per_checked_element_with_the_pset_fields(failing_run
     assert report["summary"] == {
         "elements": 5,
         "within_tolerance": 4,
-        "verdicts": {"PASS": 4, "FAIL": 1, "NOT_MEASURED": 0},
+        "verdicts": {"PASS": 4, "FAIL": 1, "INCONCLUSIVE": 0, "NOT_MEASURED": 0},
     }
     entries = report["elements"]
     assert [e["global_id"] for e in entries] == [

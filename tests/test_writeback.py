@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import hashlib
 import shutil
@@ -61,6 +62,7 @@ def element_check(model, element, offset, *, tolerance=0.02, members=()) -> Elem
         capture_source="square_1m.npz",
         method="FrameVision plane-growing",
         checked_at=WHEN,
+        uncertainty=0.004,
     )
     return ElementCheck(
         element.GlobalId,
@@ -138,6 +140,7 @@ def test_millimetre_model_reads_12_for_12_mm(tmp_path):
 
     values, _ = pset_of(out, check.global_id)
     assert values["HausdorffDistance"].wrappedValue == 12.0
+    assert values["DeviationUncertainty"].wrappedValue == pytest.approx(4.0)
     assert values["OffsetY"].wrappedValue == 12.0
     assert values["Tolerance"].wrappedValue == 20.0
     assert values["RegistrationRMS"].wrappedValue == 1.5
@@ -146,6 +149,19 @@ def test_millimetre_model_reads_12_for_12_mm(tmp_path):
     expected = check.deviation.to_json() | {"CheckedAt": "2026-12-13T11:30:05+00:00"}
     assert back.keys() == expected.keys()
     assert back == {name: pytest.approx(value) for name, value in expected.items()}
+
+
+def test_an_unknown_uncertainty_is_left_out_not_guessed(tmp_path):
+    # A registration read from a transform JSON without its covariance gives no band.
+    model = open_model(copy_model("square_extrusion.ifc", tmp_path))
+    check = frame_check(model, (0.012, 0.0, 0.0))
+    unknown = dataclasses.replace(check.deviation, uncertainty=float("nan"))
+    out = write_deviations(
+        model, [dataclasses.replace(check, deviation=unknown)], tmp_path / "o.ifc"
+    )
+    values, _ = pset_of(out, check.global_id)
+    assert "DeviationUncertainty" not in values
+    assert values["Verdict"].wrappedValue == "PASS"
 
 
 def test_second_check_on_the_output_edits_the_same_pset(tmp_path):

@@ -27,7 +27,17 @@ from fv_vision.errors import FvError
 __all__ = ["main", "build_parser", "SUBCOMMANDS"]
 
 #: Subcommand modules, in the order ``fv --help`` lists them.
-SUBCOMMANDS = ("demo", "check", "simulate", "capture", "extract", "register", "points", "targets")
+SUBCOMMANDS = (
+    "demo",
+    "check",
+    "simulate",
+    "capture",
+    "extract",
+    "observe",
+    "register",
+    "points",
+    "targets",
+)
 
 EXIT_BAD_INPUT = 2
 

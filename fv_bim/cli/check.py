@@ -32,9 +32,9 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument(
         "--obs",
-        required=True,
         metavar="O.csv",
-        help="where each stake is in the capture (name,u,v or name,x,y,z)",
+        help="where each stake is in the capture (name,u,v or name,x,y,z); default: find the "
+        "stakes' AprilTag markers (the stakes CSV's marker column) in the capture",
     )
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument(
@@ -53,6 +53,13 @@ def add_parser(subparsers) -> None:
     add_out_option(parser, metavar="OUT.ifc", help="the new IFC with the deviations")
     parser.add_argument("--report", metavar="R.json", help="write the JSON report")
     parser.add_argument("--html", metavar="R.html", help="write the HTML report")
+    parser.add_argument(
+        "--inconclusive",
+        choices=("fail", "pass"),
+        default="fail",
+        help="exit status of an element whose tolerance lies inside its 95%% uncertainty band: "
+        "fail (1, default) or pass (0)",
+    )
     add_sensor_options(parser, strict=False)
     parser.set_defaults(func=run)
 
@@ -93,4 +100,5 @@ def run(args: argparse.Namespace) -> int:
     print(format_run(run_))
     written = ", ".join(outputs)
     print(f"wrote {written}")
-    return EXIT_PASSED if run_.passed else EXIT_FAILED
+    accept = args.inconclusive == "pass"
+    return EXIT_PASSED if run_.passes(accept_inconclusive=accept) else EXIT_FAILED

@@ -82,11 +82,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"measured corners vs the frame as really built: Hausdorff {1000 * error:.1f} mm\n")
         check = result.elements[0]
         rows.append((name, check.deviation, error))
-    print(f"{'capture':<26} {'verdict':>7} {'Hausdorff to plan':>18} {'measurement error':>18}")
+    print(
+        f"{'capture':<26} {'verdict':>12} {'Hausdorff to plan':>18} {'±95%':>8} "
+        f"{'measurement error':>18}"
+    )
+    words = {"PASS": "pass", "FAIL": "FAIL", "INCONCLUSIVE": "inconclusive"}
     for name, deviation, error in rows:
-        verdict = {"PASS": "pass", "FAIL": "FAIL", "NOT_MEASURED": "unseen"}[deviation.verdict]
+        verdict = words.get(deviation.verdict, "unseen")
+        band = f"{1000 * deviation.uncertainty:5.1f} mm" if deviation.uncertainty >= 0 else "—"
         print(
-            f"{name:<26} {verdict:>7} {1000 * deviation.hausdorff:15.1f} mm {1000 * error:15.1f} mm"
+            f"{name:<26} {verdict:>12} {1000 * deviation.hausdorff:15.1f} mm {band:>8} "
+            f"{1000 * error:15.1f} mm"
         )
     print(f"\nannotated IFCs and reports (open the .html files): {out.resolve()}")
     return 0

@@ -52,11 +52,14 @@ def simulate(
     *,
     moves: Sequence[Move] = (),
     stakes: Mapping[str, np.ndarray] | None = None,
+    markers: Mapping[str, int] | None = None,
 ) -> Simulation:
     """Render what ``camera`` sees of ``elements`` (GlobalIds of assemblies, elemented walls
     or members), moved by ``moves``, with ``stakes`` (name -> (3,) metres, project frame;
     default the model's IfcAnnotation stakes,
-    :func:`fv_bim.georef.stakes_from_model`) as round targets.
+    :func:`fv_bim.georef.stakes_from_model`) as round targets; a stake named in ``markers``
+    (name -> AprilTag 36h11 id) carries that tag instead, on a plate facing the camera, seen
+    in the capture's infrared.
 
     Stakes that are not visible (outside the image, behind the camera or the frame, in the
     stereo shadow) are left out of the observations with a :class:`FvWarning` naming them.
@@ -86,6 +89,7 @@ def simulate(
         list(zip(shapes, local_to_camera, strict=True)),
         targets=centres,
         target_radius=camera.stake_radius,
+        markers=[None if markers is None else markers.get(name) for name in stakes],
         frames=camera.frames,
         intrinsics=camera.intrinsics,
         wall_distance=wall,

@@ -204,9 +204,16 @@ def rows(case: Case, sim, run) -> list[dict]:
                 else round(1000 * deviation.hausdorff, 1),
                 "matched": f"{deviation.matched_vertices}/{deviation.planned_vertices}",
                 "coverage": round(deviation.coverage, 2),
+                "band_mm": None
+                if not np.isfinite(deviation.uncertainty)
+                else round(1000 * deviation.uncertainty, 1),
                 "verdict": deviation.verdict,
                 "reason": deviation.reason if deviation.verdict == "NOT_MEASURED" else None,
                 "deserved": "PASS" if worst <= TOLERANCE else "FAIL",
+                # The band decides: the tolerance inside it leaves the verdict open, never
+                # turned round.
+                "consistent": deviation.verdict
+                in ("PASS" if worst <= TOLERANCE else "FAIL", "INCONCLUSIVE"),
                 "members_failed": sorted(
                     m.name or m.global_id
                     for m in run.elements[0].members
@@ -232,13 +239,14 @@ def main() -> int:
     for case in CASES:
         sim, run = run_case(case)
         table += rows(case, sim, run)
-    header = f"{'case':32} {'element':52} {'offset err':>10} {'H':>7} {'cov':>5} {'verdict':>13} {'deserved':>8}"
+    header = f"{'case':32} {'element':52} {'offset err':>10} {'H':>7} {'±95%':>6} {'cov':>5} {'verdict':>13} {'deserved':>8}"
     print(header)
     for row in table:
         error = "-" if row["offset_error_mm"] is None else f"{row['offset_error_mm']:.1f}"
         hausdorff = "-" if row["hausdorff_mm"] is None else f"{row['hausdorff_mm']:.1f}"
+        band = "-" if row["band_mm"] is None else f"{row['band_mm']:.1f}"
         print(
-            f"{row['case']:32} {row['element'][:52]:52} {error:>10} {hausdorff:>7} "
+            f"{row['case']:32} {row['element'][:52]:52} {error:>10} {hausdorff:>7} {band:>6} "
             f"{row['coverage']:5.2f} {row['verdict']:>13} {row['deserved']:>8}"
         )
     out = REPO / "tests" / "benchmarks" / "results" / "real_plans.json"
