@@ -1,14 +1,21 @@
 """The camera→project transform, from staked reference points seen in the capture.
 
 Each stake is known twice: surveyed in the project frame (:mod:`fv_bim.stakes`) and observed in
-the camera frame. :func:`register` finds the rigid motion (or, when asked, the similarity)
-that carries the camera points onto the project points in the least-squares sense (Kabsch,
-with Umeyama's scale), reports each stake's residual, and with four or more stakes finds a
-wrong stake — a typo in the survey, a swapped name — from the largest set of stakes that
-agree with each other: a stake that they place far from where it was surveyed is named, left
-out, and the fit is made without it. It refuses, with one sentence saying why, what cannot
-give a trustworthy transform: fewer than three stakes whose names join, stakes on one line,
-and a fit whose RMS exceeds a limit. :func:`read_transform` reads a transform JSON back.
+the capture. :func:`register` finds the rigid motion (or, when asked, the similarity) that
+carries the observations onto the surveyed points. A stake observed as a pixel with the depth
+around it (a :class:`~fv_bim.stakes.StakeSighting`) is weighed as it was measured: the fit
+minimises each stake's pixel error (u, v) and depth error, and the survey's error carried into
+them, each whitened by its standard deviation (pixels, metres), robustly (Huber), starting
+from the least-squares rigid motion of the deprojected points (Kabsch). Camera-frame points
+(``name,x,y,z``) have no pixel: for them that 3D fit (Kabsch, with Umeyama's scale) is the
+answer, each coordinate given one standard deviation. Either way the fit reports each
+stake's residual, the pose's covariance and the RMS the standard deviations predict; and with
+four or more stakes it finds a wrong stake — a typo in the survey, a swapped name — from the
+largest set of stakes that agree with each other: a stake that they place far from where it
+was surveyed is named, left out, and the fit is made without it. It refuses, with one sentence
+saying why, what cannot give a trustworthy transform: fewer than three stakes whose names
+join, stakes on one line, and a fit whose RMS exceeds a limit. :func:`read_transform` reads a
+transform JSON back.
 
 Example: four stakes seen by a camera 2 m in front, turned 90° about the vertical.
 
@@ -31,18 +38,42 @@ import os
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fv_vision.camera import Intrinsics
 from fv_vision.errors import FvWarning, RegistrationError, StakeError
-from fv_vision.transforms import apply, check_transform
+from fv_vision.transforms import apply, check_transform, invert
 
-from .results import Registration
+from .results import Registration, camera_point_jacobians, project_point_jacobians
 
-__all__ = ["register", "register_capture", "read_transform", "DEFAULT_MAX_RMS"]
+if TYPE_CHECKING:
+    from .stakes import StakeSighting
+
+__all__ = [
+    "register",
+    "register_capture",
+    "read_transform",
+    "DEFAULT_MAX_RMS",
+    "DEFAULT_SIGMA_SURVEY",
+    "DEFAULT_SIGMA_POINT",
+]
 
 #: The registration RMS, metres, above which :func:`register` refuses the fit.
 DEFAULT_MAX_RMS = 0.02
+#: The standard deviation, metres, of each coordinate of a surveyed stake (a total station).
+DEFAULT_SIGMA_SURVEY = 0.002
+#: The standard deviation, metres, of each coordinate of a camera-frame observation, which
+#: comes with no noise model of its own: a point read off a D455 at about 2 m, where a pixel
+#: picked by hand is 4.7 mm across (fx 428 px) and a 30-frame depth is good to about 5 mm.
+DEFAULT_SIGMA_POINT = 0.005
+# Whitened residuals beyond this many standard deviations weigh linearly (Huber): a stake a
+# little off, short of the wrong-stake limit, pulls less than least squares would let it;
+# within it the fit is least squares, whose Gauss-Newton covariance is the one reported.
+_HUBER_SIGMAS = 2.0
+# Metres: the step of the central differences that give d(u, v, z) / d(camera point).
+_STEP = 1e-6
 # Stakes whose RMS distance from their best-fit line is below this (metres, or this fraction
 # of their spread) leave the rotation about that line to the noise: refused as collinear.
 _MIN_OFF_LINE = 0.01
@@ -56,19 +87,29 @@ _MAX_TRIPLES = 455
 
 
 def register(
-    camera_points: Mapping[str, np.ndarray],
+    camera_points: Mapping[str, np.ndarray | StakeSighting],
     project_points: Mapping[str, np.ndarray],
     *,
+    intrinsics: Intrinsics | None = None,
+    sigma_survey: float = DEFAULT_SIGMA_SURVEY,
+    sigma_point: float = DEFAULT_SIGMA_POINT,
     similarity: bool = False,
     max_rms: float = DEFAULT_MAX_RMS,
     outlier: float | None = None,
 ) -> Registration:
-    """The least-squares transform carrying observed stakes onto their surveyed positions.
+    """The transform carrying observed stakes onto their surveyed positions, weighed by how
+    well each was measured.
 
-    camera_points : stake name → (3,) float, metres, camera frame (the observations).
+    camera_points : stake name → the observation: either a
+        :class:`~fv_bim.stakes.StakeSighting` (pixel and depth with their standard deviations,
+        :func:`fv_bim.stakes.sightings`; then ``intrinsics`` is needed), or a (3,) float camera
+        point, metres, camera frame. One kind for all stakes.
     project_points : stake name → (3,) float, metres, project frame (the survey). Surveyed
         stakes that were not observed are ignored; an observation of a stake that was not
         surveyed is refused.
+    intrinsics : the capture's, to project the stakes into its image (sightings only).
+    sigma_survey : metres, the standard deviation of each surveyed coordinate.
+    sigma_point : metres, the standard deviation of each coordinate of a camera point.
     similarity : fit a scale as well (Umeyama); otherwise the motion is rigid.
     max_rms : metres; a fit whose RMS over the stakes it uses is larger is refused.
     outlier : metres; with four or more stakes, a stake that the others place further off than
@@ -78,47 +119,60 @@ def register(
         Exactly three stakes are never judged: nothing could tell which one is wrong.
 
     Returns a :class:`~fv_bim.results.Registration`: the (4, 4) camera→project matrix, the RMS
-    of the used stakes, each stake's residual (used or not) and the names left out.
-    Raises :class:`RegistrationError` (one sentence) as described above.
+    of the used stakes' distances from their surveyed points (the observed point carried to
+    the project frame), each stake's residual (used or not), the names left out, the pose's
+    covariance and the RMS the standard deviations predict. Sightings are fitted on their
+    pixels and depths (the module's docstring); camera points by Kabsch, the least-squares
+    fit for equal, round spreads. Raises :class:`RegistrationError` (one sentence) as
+    described above.
+
+    Example: four stakes about 2 m away seen as pixels (to 1 px) with their depths (to 3 mm),
+    surveyed to 2 mm; how far a point 1 m in front of the camera can be off (1 sigma, mm).
+
+        >>> from fv_bim.stakes import StakeSighting
+        >>> cam = Intrinsics(width=640, height=480, fx=400.0, fy=400.0, ppx=320.0, ppy=240.0)
+        >>> camera = {"S1": [-0.5, -0.4, 2.0], "S2": [0.5, -0.4, 2.2], "S3": [-0.5, 0.4, 2.1],
+        ...           "S4": [0.6, 0.3, 1.9]}
+        >>> seen = {n: StakeSighting(cam.project(np.array(p)), p, sigma_px=1.0, sigma_depth=0.003)
+        ...         for n, p in camera.items()}
+        >>> project = {n: np.array(p) + [10.0, 5.0, 0.0] for n, p in camera.items()}
+        >>> fit = register(seen, project, intrinsics=cam)
+        >>> fit.matrix[:3, 3].round(9).tolist(), round(1000 * fit.predicted_rms, 1)
+        ([10.0, 5.0, 0.0], 6.5)
+        >>> (1000 * np.sqrt(np.diagonal(fit.point_covariance(np.array([0.0, 0.0, 1.0]))))).round(1)
+        array([4.7, 5.8, 1.8])
     """
     max_rms = _positive(max_rms, "max_rms")
+    sigma_survey = _positive(sigma_survey, "sigma_survey")
+    sigma_point = _positive(sigma_point, "sigma_point")
     if outlier is not None:
         outlier = _positive(outlier, "outlier")
-    names, camera, project = _joined(camera_points, project_points)
+    seen = _sightings(camera_points, intrinsics)
+    points = camera_points if seen is None else {n: s.point for n, s in seen.items()}
+    names, camera, project = _joined(points, project_points)
     _check_spread(names, project, "surveyed")
     _check_spread(names, camera, "observed")
-    used = np.ones(len(names), bool)
-    rejected: list[str] = []
-    if len(names) >= 4:
-        for index, miss, limit in _wrong_stakes(
-            camera, project, names, similarity, max_rms, outlier
-        ):
-            used[index] = False
-            rejected.append(names[index])
-            warnings.warn(
-                f"stake {names[index]} is left out of the registration: the other stakes "
-                f"place it {1000 * miss:.1f} mm from where it was surveyed "
-                f"(limit {1000 * limit:.1f} mm).",
-                FvWarning,
-                stacklevel=2,
-            )
+    used, rejected = _left_out(camera, project, names, similarity, max_rms, outlier)
     matrix, scale = _fit(camera[used], project[used], similarity)
+    if seen is None:
+        spread = math.hypot(scale * sigma_point, sigma_survey)
+        covariance, predicted = _point_fit_spread(camera[used], matrix, spread, similarity)
+    else:
+        chosen = [seen[name] for name, use in zip(names, used, strict=True) if use]
+        matrix, scale, covariance, predicted = _weighted_fit(
+            chosen, project[used], matrix, scale, intrinsics, sigma_survey, similarity
+        )
     residuals = _residuals(matrix, camera, project)
     rms = float(np.sqrt(np.mean(residuals[used] ** 2)))
-    if rms > max_rms:
-        worst = int(np.argmax(np.where(used, residuals, -1.0)))
-        left_out = f" after leaving out {', '.join(rejected)}" if rejected else ""
-        raise RegistrationError(
-            f"the registration RMS is {1000 * rms:.1f} mm{left_out}, over the limit of "
-            f"{1000 * max_rms:.1f} mm; the worst stake is {names[worst]} "
-            f"({1000 * residuals[worst]:.1f} mm off): check its survey, observation and name."
-        )
+    _check_rms(rms, max_rms, names, residuals, used, rejected)
     return Registration(
         matrix=matrix,
         rms=rms,
         residuals={name: float(r) for name, r in zip(names, residuals, strict=True)},
         rejected=tuple(rejected),
         scale=scale,
+        covariance=covariance,
+        predicted_rms=predicted,
     )
 
 
@@ -132,19 +186,21 @@ def register_capture(
     depth: np.ndarray | None = None,
     similarity: bool = False,
     max_rms: float = DEFAULT_MAX_RMS,
+    sigma_survey: float = DEFAULT_SIGMA_SURVEY,
 ) -> Registration:
     """Register ``capture`` into the project frame: the surveyed stakes (a stakes CSV, or
     without one ``model``'s stake annotations; ``model`` may be None with a project-frame
-    CSV), their observations in the capture deprojected on the filtered ``depth`` ((H, W)
-    float64 metres, NaN = no data; filtered here when None) with the capture's noise model,
-    and :func:`register`. The one way ``fv check``, ``fv register`` and the add-on register
-    a capture.
+    CSV), their observations in the capture — pixels read on the filtered ``depth`` ((H, W)
+    float64 metres, NaN = no data; filtered here when None) as sightings with the capture's
+    noise model and frame count (:func:`fv_bim.stakes.sightings`), or camera points as they
+    are — and :func:`register`. The one way ``fv check``, ``fv register`` and the add-on
+    register a capture.
     """
     from fv_vision.camera import sensor_for_device
     from fv_vision.filters import filter_capture
 
     from .georef import stakes_from_model
-    from .stakes import observe, read_observations, read_stakes
+    from .stakes import observe, read_observations, read_stakes, sightings
 
     if stakes_path is None and model is None:
         raise StakeError(
@@ -156,13 +212,25 @@ def register_capture(
         surveyed = read_stakes(stakes_path, crs=stakes_crs, model=model)
     else:
         surveyed = stakes_from_model(model)
-    observed = observe(
-        read_observations(obs_path),
-        depth,
-        capture.intrinsics,
-        sensor=sensor_for_device(capture.device),
+    observations = read_observations(obs_path)
+    if observations.kind == "pixel":
+        observed = sightings(
+            observations,
+            depth,
+            capture.intrinsics,
+            sensor=sensor_for_device(capture.device),
+            frames=capture.frames,
+        )
+    else:
+        observed = observe(observations, None)
+    return register(
+        observed,
+        surveyed,
+        intrinsics=capture.intrinsics,
+        sigma_survey=sigma_survey,
+        similarity=similarity,
+        max_rms=max_rms,
     )
-    return register(observed, surveyed, similarity=similarity, max_rms=max_rms)
 
 
 def _positive(value: float, name: str) -> float:
@@ -204,6 +272,58 @@ def _point(value, name, what: str) -> np.ndarray:
     return point
 
 
+def _left_out(camera, project, names, similarity, max_rms, outlier):
+    """Which stakes the fit uses ((N,) bool) and the names of those left out as wrong, each
+    named in an :class:`FvWarning`; with fewer than four stakes, all are used."""
+    used = np.ones(len(names), bool)
+    rejected: list[str] = []
+    if len(names) < 4:
+        return used, rejected
+    for index, miss, limit in _wrong_stakes(camera, project, names, similarity, max_rms, outlier):
+        used[index] = False
+        rejected.append(names[index])
+        warnings.warn(
+            f"stake {names[index]} is left out of the registration: the other stakes "
+            f"place it {1000 * miss:.1f} mm from where it was surveyed "
+            f"(limit {1000 * limit:.1f} mm).",
+            FvWarning,
+            stacklevel=3,
+        )
+    return used, rejected
+
+
+def _check_rms(rms, max_rms, names, residuals, used, rejected) -> None:
+    if rms > max_rms:
+        worst = int(np.argmax(np.where(used, residuals, -1.0)))
+        left_out = f" after leaving out {', '.join(rejected)}" if rejected else ""
+        raise RegistrationError(
+            f"the registration RMS is {1000 * rms:.1f} mm{left_out}, over the limit of "
+            f"{1000 * max_rms:.1f} mm; the worst stake is {names[worst]} "
+            f"({1000 * residuals[worst]:.1f} mm off): check its survey, observation and name."
+        )
+
+
+def _sightings(camera_points, intrinsics) -> dict | None:
+    """The observations as name → StakeSighting, or None when they are camera points."""
+    from .stakes import StakeSighting
+
+    values = dict(camera_points)
+    kinds = {isinstance(value, StakeSighting) for value in values.values()}
+    if True not in kinds:
+        return None
+    if False in kinds:
+        raise RegistrationError(
+            "the observed stakes mix sightings (pixel and depth) and camera points; expected "
+            "one kind for all stakes."
+        )
+    if not isinstance(intrinsics, Intrinsics):
+        raise RegistrationError(
+            f"intrinsics is {type(intrinsics).__name__}; sightings (pixels and depths) need the "
+            "capture's Intrinsics to be weighed."
+        )
+    return {str(name): value for name, value in values.items()}
+
+
 def _check_spread(names: list[str], points: np.ndarray, what: str) -> None:
     """Refuse points that lie on one line (or in one spot)."""
     centred = points - points.mean(axis=0)
@@ -233,6 +353,134 @@ def _fit(camera: np.ndarray, project: np.ndarray, similarity: bool) -> tuple[np.
 
 def _residuals(matrix: np.ndarray, camera: np.ndarray, project: np.ndarray) -> np.ndarray:
     return np.linalg.norm(apply(matrix, camera) - project, axis=1)
+
+
+def _point_fit_spread(camera, matrix, spread, similarity) -> tuple[np.ndarray, float]:
+    """The pose covariance and predicted RMS of a 3D fit whose every residual coordinate has
+    the standard deviation ``spread`` (metres): ``spread² (BᵀB)⁻¹``, and ``spread`` times
+    the root of (3 n - parameters) / n, the share of the noise a least-squares fit leaves in
+    its residuals."""
+    count = 7 if similarity else 6
+    design = project_point_jacobians(matrix, camera, count).reshape(-1, count)
+    covariance = spread**2 * np.linalg.inv(design.T @ design)
+    return covariance, spread * math.sqrt((design.shape[0] - design.shape[1]) / len(camera))
+
+
+def _weighted_fit(seen, project, matrix, scale, intrinsics, sigma_survey, similarity):
+    """Kabsch's ``matrix`` and ``scale`` refined on the sightings' pixels and depths.
+
+    Each stake's residual is (u, v, z) predicted from its surveyed point minus (u, v, z)
+    observed, whitened by its covariance: the sighting's own (pixel, depth, and the pixel's
+    error read through the surface's slope) plus the survey's carried into the image. The
+    parameters are those of :class:`~fv_bim.results.Registration`'s covariance. Returns
+    (matrix, scale, pose covariance, predicted RMS).
+    """
+    from scipy.optimize import least_squares
+
+    observed = np.array([[*s.pixel, s.point[2]] for s in seen])
+    own = np.array([s.covariance for s in seen])
+    looks = _observation_jacobians(np.array([s.point for s in seen]), intrinsics)
+    surveyed = (sigma_survey / scale) ** 2 * looks @ np.swapaxes(looks, 1, 2)
+    whiten = np.linalg.inv(np.linalg.cholesky(own + surveyed))
+    count = 7 if similarity else 6
+
+    def whitened(parameters: np.ndarray) -> np.ndarray:
+        camera = apply(invert(_moved(matrix, parameters)), project)
+        return np.einsum("nij,nj->ni", whiten, _observation(camera, intrinsics) - observed).ravel()
+
+    def jacobian(parameters: np.ndarray) -> np.ndarray:
+        moved = _moved(matrix, parameters)
+        return _design(moved, project, intrinsics, whiten, parameters).reshape(-1, count)
+
+    solution = least_squares(
+        whitened, np.zeros(count), jac=jacobian, loss="huber", f_scale=_HUBER_SIGMAS
+    )
+    fitted = _moved(matrix, solution.x)
+    design = _design(fitted, project, intrinsics, whiten, np.zeros(count))
+    covariance = np.linalg.inv(np.einsum("nip,niq->pq", design, design))
+    rms = _predicted_rms(
+        seen, project, fitted, intrinsics, whiten, design, covariance, own, sigma_survey
+    )
+    scale = scale * math.exp(solution.x[6]) if similarity else 1.0
+    return fitted, scale, covariance, rms
+
+
+def _design(matrix, project, intrinsics, whiten, parameters) -> np.ndarray:
+    """(n, 3, p): the whitened residuals' derivatives by the pose parameters, ``matrix`` being
+    the start moved by ``parameters``; the turn's through the rotation's right Jacobian, so
+    they are exact away from the start too."""
+    camera = apply(invert(matrix), project)
+    by_pose = camera_point_jacobians(matrix, camera, len(parameters))
+    by_pose[..., :3] = by_pose[..., :3] @ _right_jacobian(parameters[:3])
+    return whiten @ _observation_jacobians(camera, intrinsics) @ by_pose
+
+
+def _right_jacobian(turn: np.ndarray) -> np.ndarray:
+    """(3, 3): how R exp([w]x) turns with w, as a turn on its right (SO(3)'s right Jacobian)."""
+    angle = float(np.linalg.norm(turn))
+    cross = np.cross(turn, np.eye(3)).T  # [w]x
+    if angle < 1e-6:
+        return np.eye(3) - cross / 2 + cross @ cross / 6
+    return (
+        np.eye(3)
+        - (1 - math.cos(angle)) / angle**2 * cross
+        + (angle - math.sin(angle)) / angle**3 * cross @ cross
+    )
+
+
+def _predicted_rms(seen, project, matrix, intrinsics, whiten, design, covariance, own, sigma):
+    """The RMS that the stakes' 3D residuals should have, from the first-order error budget.
+
+    Each observation's error (u, v, z) and each survey error moves the fitted pose (through
+    the weighted fit's gain) and the residual itself (the observed point through the
+    deprojection, the surveyed one directly); the residuals' expected mean square is the
+    trace of the covariance of those moves, summed over all sources.
+    """
+    count = len(seen)
+    points = np.array([s.point for s in seen])
+    camera = apply(invert(matrix), project)
+    carried = _observation_jacobians(camera, intrinsics) @ invert(matrix)[:3, :3]  # d(u,v,z)/dP
+    pose = project_point_jacobians(matrix, points, covariance.shape[0])  # (n, 3, p)
+    gain = covariance @ np.swapaxes(design, 1, 2) @ whiten  # (n, p, 3): pose per (u, v, z)
+    by_observation = np.einsum("iap,jpb->ijab", pose, gain)
+    by_survey = -np.einsum("iap,jpb->ijab", pose, gain @ carried)
+    deprojection = np.linalg.inv(_observation_jacobians(points, intrinsics))
+    diagonal = np.arange(count)
+    by_observation[diagonal, diagonal] += matrix[:3, :3] @ deprojection
+    by_survey[diagonal, diagonal] -= np.eye(3)
+    total = np.einsum("ijab,jbc,ijac->", by_observation, own, by_observation)
+    total += sigma**2 * float(np.sum(by_survey**2))
+    return math.sqrt(total / count)
+
+
+def _moved(matrix: np.ndarray, parameters: np.ndarray) -> np.ndarray:
+    """``matrix`` moved by the pose parameters (turn in the camera frame, shift in the project
+    frame, and for seven parameters the log of a scale factor)."""
+    from scipy.spatial.transform import Rotation
+
+    moved = matrix.copy()
+    factor = math.exp(parameters[6]) if len(parameters) == 7 else 1.0
+    moved[:3, :3] = factor * matrix[:3, :3] @ Rotation.from_rotvec(parameters[:3]).as_matrix()
+    moved[:3, 3] = matrix[:3, 3] + parameters[3:6]
+    return moved
+
+
+def _observation(points: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """(N, 3) camera points → (N, 3): the pixel (u, v) each projects to and its depth z."""
+    return np.column_stack([intrinsics.project(points), points[:, 2]])
+
+
+def _observation_jacobians(points: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """(N, 3, 3): d(u, v, z) / d(x, y, z) at each camera point, by central differences (the
+    distortion models have no tidy derivative)."""
+    jacobians = np.empty((len(points), 3, 3))
+    for axis in range(3):
+        step = np.zeros(3)
+        step[axis] = _STEP
+        ahead = _observation(points + step, intrinsics)
+        behind = _observation(points - step, intrinsics)
+        jacobians[:, :, axis] = (ahead - behind) / (2 * _STEP)
+    return jacobians
 
 
 def _wrong_stakes(camera, project, names, similarity, max_rms, outlier):
@@ -363,10 +611,40 @@ def read_transform(path: str | os.PathLike) -> Registration:
         raise RegistrationError(f'{path}: "residuals" must map stake names to metres.')
     if not isinstance(rejected, list) or not all(isinstance(n, str) for n in rejected):
         raise RegistrationError(f'{path}: "rejected" must be a list of stake names.')
+    predicted = payload.get("predicted_rms")
+    if predicted is not None and (
+        isinstance(predicted, bool)
+        or not isinstance(predicted, int | float)
+        or not (0 <= predicted < math.inf)
+    ):
+        raise RegistrationError(
+            f'{path}: "predicted_rms" is {predicted!r}; expected a length in metres >= 0.'
+        )
     return Registration(
         matrix=matrix,
         rms=float(rms),
         residuals={str(k): float(v) for k, v in residuals.items()},
         rejected=tuple(rejected),
         scale=scale,
+        covariance=_read_covariance(payload.get("covariance"), path),
+        predicted_rms=math.nan if predicted is None else float(predicted),
     )
+
+
+def _read_covariance(value, path: Path) -> np.ndarray | None:
+    """A transform JSON's pose covariance, or None when it has none (an older file)."""
+    if value is None:
+        return None
+    expected = "a symmetric, positive semi-definite 6x6 (7x7 for a similarity) of numbers"
+    try:
+        covariance = np.array(value, np.float64)
+    except (TypeError, ValueError):
+        raise RegistrationError(f'{path}: "covariance" is not {expected}.') from None
+    if covariance.shape not in ((6, 6), (7, 7)) or not np.isfinite(covariance).all():
+        raise RegistrationError(f'{path}: "covariance" is not {expected}.')
+    largest = float(np.abs(covariance).max())
+    if not np.allclose(covariance, covariance.T, rtol=0, atol=1e-9 * largest) or (
+        np.linalg.eigvalsh(covariance).min() < -1e-9 * largest
+    ):
+        raise RegistrationError(f'{path}: "covariance" is not {expected}.')
+    return covariance

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from fv_vision import transforms
-from fv_vision.errors import FvError
+from fv_vision.errors import FvError, RegistrationError
 
 __all__ = [
     "Registration",
@@ -37,6 +37,7 @@ __all__ = [
     "CheckRun",
     "PSET_NAME",
     "PSET_LENGTHS",
+    "PSET_OPTIONAL_LENGTHS",
     "STATES",
     "STATE_LABELS",
     "NEAR_FACTOR",
@@ -56,9 +57,13 @@ PSET_LENGTHS = (
     "OffsetX",
     "OffsetY",
     "OffsetZ",
+    "DeviationUncertainty",
     "Tolerance",
     "RegistrationRMS",
 )
+#: Lengths a check may not know (a registration read from a transform JSON without its
+#: covariance): left out of the property set rather than guessed.
+PSET_OPTIONAL_LENGTHS = ("DeviationUncertainty",)
 
 
 #: How a deviation reads against its tolerance, in the legend's order; "unchecked" is for
@@ -66,8 +71,9 @@ PSET_LENGTHS = (
 STATES = ("within", "near", "beyond", "unmeasured", "unchecked")
 #: "near" reaches this many tolerances; beyond it is "beyond".
 NEAR_FACTOR = 2.0
-#: An element's verdicts (the pset's ``Verdict``); INCONCLUSIVE arrives with the uncertainty.
-VERDICTS = ("PASS", "FAIL", "NOT_MEASURED")
+#: An element's verdicts (the pset's ``Verdict``): INCONCLUSIVE where the tolerance lies
+#: inside the 95 % band of the Hausdorff distance (``DeviationUncertainty``).
+VERDICTS = ("PASS", "FAIL", "INCONCLUSIVE", "NOT_MEASURED")
 #: Fewer matched vertices than this give no verdict (a member's own corners on its frame's
 #: face can be as few as two: a stud between two rails).
 MIN_MATCHED = 1
@@ -104,6 +110,24 @@ class Registration:
     rms : metres, RMS of the used stakes' residuals. residuals : stake name → metres (every
     stake, used or not). rejected : names of stakes left out as wrong. scale : 1.0 for a rigid
     fit, the fitted scale for a similarity.
+
+    covariance : the pose's covariance, (6, 6) float64 — (7, 7) for a similarity — or None
+    when not known (a transform JSON without one). Its parameters are a small turn ``w``
+    (rad, a rotation vector in the camera frame), a shift ``dt`` (metres, project frame) and,
+    for a similarity, ``dlog_scale``: the true matrix is ``[s R exp([w]x), t + dt]`` with
+    ``s = scale · exp(dlog_scale)`` about the fitted ``[scale R, t]``. ``dt`` is where the
+    camera's origin is off, in the project frame. predicted_rms : metres, the RMS that the
+    stakes' residuals should have if their observations and survey are as good as their
+    standard deviations say (NaN when not known); an ``rms`` well above it means the stakes
+    agree less well than they should.
+
+    Example: a registration that places the camera to 1 mm along each axis and turns it
+    by 1 mrad about each, and a point 2 m ahead.
+
+        >>> cov = np.diag([1e-6] * 3 + [1e-6] * 3)
+        >>> reg = Registration(np.eye(4), 0.001, {}, covariance=cov, predicted_rms=0.001)
+        >>> (np.sqrt(np.diag(reg.point_covariance(np.array([0.0, 0.0, 2.0])))) * 1000).round(3)
+        array([2.236, 2.236, 1.   ])
     """
 
     matrix: np.ndarray
@@ -111,6 +135,18 @@ class Registration:
     residuals: dict[str, float]
     rejected: tuple[str, ...] = ()
     scale: float = 1.0
+    covariance: np.ndarray | None = None
+    predicted_rms: float = math.nan
+
+    def __post_init__(self) -> None:
+        if self.covariance is not None:
+            covariance = np.array(self.covariance, np.float64)
+            if covariance.shape not in ((6, 6), (7, 7)) or not np.isfinite(covariance).all():
+                raise RegistrationError(
+                    f"the registration's covariance has shape {covariance.shape}; expected a "
+                    "finite (6, 6), or (7, 7) for a similarity."
+                )
+            object.__setattr__(self, "covariance", covariance)
 
     def to_project(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) camera-frame points → project frame, metres."""
@@ -124,15 +160,97 @@ class Registration:
         """(..., 3) camera-frame directions → project frame, same length (scale taken out)."""
         return transforms.apply_vector(self.matrix, vectors)
 
+    def point_covariance(self, points_camera: np.ndarray) -> np.ndarray:
+        """The covariance that the registration gives camera points carried to the project
+        frame: (..., 3) camera-frame points, metres → (..., 3, 3) float64, m², project frame.
+
+        It is the pose's alone (the points are taken as exact); add a point's own covariance,
+        carried by the rotation, for a measured point. Raises :class:`RegistrationError` when
+        the registration has no covariance.
+        """
+        covariance = self._pose_covariance()
+        points = np.asarray(points_camera, np.float64)
+        jacobian = project_point_jacobians(self.matrix, points, len(covariance))
+        return jacobian @ covariance @ np.swapaxes(jacobian, -1, -2)
+
+    def camera_point_covariance(self, points_project: np.ndarray) -> np.ndarray:
+        """The covariance that the registration gives project points carried to the camera
+        frame: (..., 3) project-frame points, metres → (..., 3, 3) float64, m², camera frame
+        (the planned points where the capture should see them). Raises
+        :class:`RegistrationError` when the registration has no covariance.
+        """
+        covariance = self._pose_covariance()
+        camera = self.to_camera(np.asarray(points_project, np.float64))
+        jacobian = camera_point_jacobians(self.matrix, camera, len(covariance))
+        return jacobian @ covariance @ np.swapaxes(jacobian, -1, -2)
+
+    def _pose_covariance(self) -> np.ndarray:
+        if self.covariance is None:
+            raise RegistrationError(
+                "the registration has no covariance (a transform JSON written without one); "
+                "register the capture again to know how far its points can be off."
+            )
+        return self.covariance
+
     def to_json(self) -> dict:
-        """DESIGN.md's transform JSON."""
-        return {
+        """DESIGN.md's transform JSON, with the covariance and the predicted RMS when known."""
+        payload = {
             "matrix": self.matrix.tolist(),
             "rms": self.rms,
             "residuals": dict(self.residuals),
             "rejected": list(self.rejected),
             "scale": self.scale,
         }
+        if self.covariance is not None:
+            payload["covariance"] = self.covariance.tolist()
+        if math.isfinite(self.predicted_rms):
+            payload["predicted_rms"] = self.predicted_rms
+        return payload
+
+
+def project_point_jacobians(
+    matrix: np.ndarray, points_camera: np.ndarray, parameters: int = 6
+) -> np.ndarray:
+    """How camera points carried to the project frame move with the pose: (..., 3) camera
+    points, metres → (..., 3, parameters), d(project point) / d(pose parameters) of
+    :class:`Registration`'s covariance (6, or 7 with the log of the scale) about ``matrix``."""
+    points = np.asarray(points_camera, np.float64)
+    linear = matrix[:3, :3]  # the scale times the rotation
+    jacobian = np.zeros((*points.shape[:-1], 3, parameters))
+    jacobian[..., :3] = -linear @ _cross_matrices(points)
+    jacobian[..., 3:6] = np.eye(3)
+    if parameters == 7:
+        jacobian[..., 6] = points @ linear.T
+    return jacobian
+
+
+def camera_point_jacobians(
+    matrix: np.ndarray, points_camera: np.ndarray, parameters: int = 6
+) -> np.ndarray:
+    """How project points carried into the camera frame move with the pose: given where they
+    land, (..., 3) camera points, metres → (..., 3, parameters), d(camera point) /
+    d(pose parameters) about ``matrix``, as :func:`project_point_jacobians`."""
+    points = np.asarray(points_camera, np.float64)
+    jacobian = np.zeros((*points.shape[:-1], 3, parameters))
+    jacobian[..., :3] = _cross_matrices(points)
+    jacobian[..., 3:6] = -transforms.invert(matrix)[:3, :3]
+    if parameters == 7:
+        jacobian[..., 6] = -points
+    return jacobian
+
+
+def _cross_matrices(points: np.ndarray) -> np.ndarray:
+    """(..., 3, 3): for each point p the matrix [p]x with [p]x @ w = p × w."""
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    zero = np.zeros_like(x)
+    return np.stack(
+        [
+            np.stack([zero, -z, y], axis=-1),
+            np.stack([z, zero, -x], axis=-1),
+            np.stack([-y, x, zero], axis=-1),
+        ],
+        axis=-2,
+    )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -146,11 +264,14 @@ class Deviation:
     measured, of how many (the others are unmeasured: occluded, out of view, not found, and
     never guessed). coverage : the share of the planned outline's length that was measured,
     0–1. reason : why an element was not measured, when it was not. checked_at : aware.
+    uncertainty : metres, the half-width of the Hausdorff distance's 95 % band (the
+    registration's and the outline's noise, :mod:`fv_bim.uncertainty`); NaN when unknown.
 
     ``verdict`` is NOT_MEASURED when too little was seen for one (fewer than
-    :data:`MIN_MATCHED` vertices, or a coverage below :data:`MIN_COVERAGE`), else PASS or FAIL
-    by ``hausdorff <= tolerance``. Without a coverage, the share of planned vertices matched
-    stands for it.
+    :data:`MIN_MATCHED` vertices, or a coverage below :data:`MIN_COVERAGE`); else PASS when
+    the band lies within the tolerance, FAIL when beyond it and INCONCLUSIVE when the
+    tolerance lies inside it (without an uncertainty, PASS or FAIL by ``hausdorff <=
+    tolerance``). Without a coverage, the share of planned vertices matched stands for it.
     """
 
     hausdorff: float
@@ -166,6 +287,7 @@ class Deviation:
     planned_vertices: int | None = None
     coverage: float | None = None
     reason: str | None = None
+    uncertainty: float = math.nan
 
     def __post_init__(self) -> None:
         if self.planned_vertices is None:
@@ -188,10 +310,12 @@ class Deviation:
 
     @property
     def verdict(self) -> str:
-        """One of :data:`VERDICTS`: PASS, FAIL or NOT_MEASURED."""
+        """One of :data:`VERDICTS`: PASS, FAIL, INCONCLUSIVE or NOT_MEASURED."""
+        from .uncertainty import verdict_of
+
         if not self.measured:
             return "NOT_MEASURED"
-        return "PASS" if self.within_tolerance else "FAIL"
+        return verdict_of(self.hausdorff, self.uncertainty, self.tolerance)
 
     @property
     def state(self) -> str:
@@ -209,6 +333,7 @@ class Deviation:
             self.mean,
             self.rms,
             *map(float, self.offset),
+            self.uncertainty,
             self.tolerance,
             self.registration_rms,
         )
@@ -293,8 +418,14 @@ class CheckRun:
 
     @property
     def passed(self) -> bool:
-        """Every checked element PASSed (one not measured does not pass)."""
-        return all(c.deviation.verdict == "PASS" for c in self.all_checks)
+        """Every checked element PASSed (one not measured, or INCONCLUSIVE, does not pass)."""
+        return self.passes()
+
+    def passes(self, *, accept_inconclusive: bool = False) -> bool:
+        """Every checked element PASSed, or with ``accept_inconclusive`` was INCONCLUSIVE:
+        the tolerance within its band, so nothing shows it out of tolerance."""
+        accepted = {"PASS", "INCONCLUSIVE"} if accept_inconclusive else {"PASS"}
+        return all(c.deviation.verdict in accepted for c in self.all_checks)
 
 
 def flatten_checks(checks: Sequence[ElementCheck]) -> list[ElementCheck]:

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 import fv_bim.cli as cli
 from fv_bim.register import RegistrationError, read_transform, register
 from fv_bim.results import Registration
-from fv_bim.stakes import read_stakes
+from fv_bim.stakes import StakeSighting, read_stakes
 from fv_vision.capture import save_capture
 from fv_vision.errors import FvWarning
 from fv_vision.output import write_json
@@ -627,3 +627,191 @@ def test_fv_register_runs_as_a_subprocess(wall_scene):
     )
     assert done.returncode == 0, done.stderr
     assert "RMS" in done.stdout
+
+
+# ----------------------------------------------------------------------------- pixels and depths
+
+#: A D455-like camera for the sightings tests (848 x 480, fx 428 px).
+CAM = d455_intrinsics(848, 480)
+
+
+def sighted(
+    n: int = 4,
+    *,
+    sigma_px: float = 0.0,
+    sigma_depth: float = 0.0,
+    sigma_survey: float = 0.0,
+    seed: int = 4,
+    depth_scale: float = 1.0,
+):
+    """``n`` stakes in view seen as pixels with depths and surveyed, each with the given noise:
+    (sightings, project points) by name. The sightings state the standard deviations (1 px,
+    3 mm where no noise is drawn) so that the fit is weighed as a real one would be."""
+    rng = np.random.default_rng(seed)
+    camera = STAKES_IN_VIEW[:n] + rng.uniform(-0.1, 0.1, (n, 3))
+    project = apply(TRUE, camera) + rng.normal(0.0, sigma_survey, (n, 3))
+    pixels = CAM.project(camera) + rng.normal(0.0, sigma_px, (n, 2))
+    depths = depth_scale * camera[:, 2] + rng.normal(0.0, sigma_depth, n)
+    names = [f"S{i + 1}" for i in range(n)]
+    seen = {
+        name: StakeSighting(
+            pixel=pixel,
+            point=CAM.deproject(*pixel, depth),
+            sigma_px=sigma_px or 1.0,
+            sigma_depth=sigma_depth or 0.003,
+        )
+        for name, pixel, depth in zip(names, pixels, depths, strict=True)
+    }
+    return seen, dict(zip(names, project, strict=True))
+
+
+@pytest.mark.parametrize("n", [3, 4, 6])
+def test_sightings_without_noise_give_the_exact_pose_from_three_stakes_on(n):
+    seen, project = sighted(n)
+    fit = register(seen, project, intrinsics=CAM)
+    assert np.allclose(fit.matrix, TRUE, atol=1e-9)
+    assert fit.rms < 1e-9 and fit.rejected == () and fit.scale == 1.0
+    assert fit.covariance.shape == (6, 6)
+    assert np.all(np.linalg.eigvalsh(fit.covariance) > 0)
+    assert 0.0 < fit.predicted_rms < 0.02
+
+
+def test_a_depth_scale_error_is_taken_up_by_a_similarity_of_sightings():
+    seen, project = sighted(5, depth_scale=1.01)
+    fit = register(seen, project, intrinsics=CAM, similarity=True)
+    assert fit.scale == pytest.approx(1 / 1.01, rel=1e-9) and fit.rms < 1e-9
+    assert fit.covariance.shape == (7, 7)
+
+
+def test_a_typo_among_sightings_is_found_named_and_left_out():
+    seen, project = sighted(5, sigma_px=0.5, sigma_depth=0.002, sigma_survey=0.002)
+    project["S2"] = project["S2"] + [0.0, 0.1, 0.0]
+    with pytest.warns(FvWarning, match=r"stake S2 is left out"):
+        fit = register(seen, project, intrinsics=CAM)
+    assert fit.rejected == ("S2",)
+    assert fit.residuals["S2"] == pytest.approx(0.1, abs=0.015)
+    assert_near_truth(fit)
+
+
+def test_sightings_weigh_pixels_over_a_poor_depth():
+    # Depths 2 cm off at random but honestly stated as such: the fit leans on the pixels and
+    # places the working volume far better than a fit of the deprojected points can.
+    worse = []
+    for seed in range(5):
+        seen, project = sighted(6, sigma_px=0.3, sigma_depth=0.02, seed=seed)
+        weighed = register(seen, project, intrinsics=CAM, max_rms=0.1)
+        points = register({n: s.point for n, s in seen.items()}, project, max_rms=0.1)
+        grid = STAKES_IN_VIEW
+        errors = [
+            np.abs(apply(f.matrix, grid) - apply(TRUE, grid)).max() for f in (weighed, points)
+        ]
+        worse.append(errors[1] / errors[0])
+    assert np.median(worse) > 2
+
+
+def mahalanobis2(error: np.ndarray, covariance: np.ndarray) -> float:
+    """The squared Mahalanobis distance of ``error`` under ``covariance``: chi² with 3 degrees
+    of freedom when the covariance is right (mean 3; 7.81 bounds 95 %)."""
+    return float(error @ np.linalg.solve(covariance, error))
+
+
+@pytest.mark.parametrize("kind", ["sightings", "points"])
+def test_the_covariance_and_the_predicted_rms_match_a_monte_carlo(kind):
+    runs, distances, rms, predicted = 200, [], [], []
+    target = np.array([0.2, -0.1, 1.0])  # a point of the frame, 1 m in front of the camera
+    for seed in range(runs):
+        if kind == "sightings":
+            seen, project = sighted(
+                4, sigma_px=1.0, sigma_depth=0.003, sigma_survey=0.002, seed=seed
+            )
+            fit = register(seen, project, intrinsics=CAM)
+        else:
+            camera, project = staked(4, noise=0.003, seed=seed)
+            fit = register(camera, project, sigma_point=0.003, sigma_survey=0.003)
+        error = fit.to_project(target) - apply(TRUE, target)
+        distances.append(mahalanobis2(error, fit.point_covariance(target)))
+        rms.append(fit.rms)
+        predicted.append(fit.predicted_rms)
+    assert np.mean(np.array(distances) <= 7.8147) >= 0.88  # the 95 % ellipsoid holds ~95 %
+    assert 2.2 <= np.mean(distances) <= 3.8  # near 3: neither too small nor too large
+    ratio = math.sqrt(np.mean(np.square(rms)) / np.mean(np.square(predicted)))
+    assert 0.85 <= ratio <= 1.15
+
+
+def test_the_camera_frame_covariance_is_the_project_frames_turned():
+    seen, project = sighted(4, sigma_px=1.0, sigma_depth=0.003, sigma_survey=0.002)
+    fit = register(seen, project, intrinsics=CAM)
+    camera = np.array([[0.2, -0.1, 1.0], [-0.4, 0.3, 2.5]])
+    in_project = fit.point_covariance(camera)
+    in_camera = fit.camera_point_covariance(fit.to_project(camera))
+    rotation = fit.matrix[:3, :3]
+    assert in_project.shape == in_camera.shape == (2, 3, 3)
+    assert np.allclose(in_camera, rotation.T @ in_project @ rotation, rtol=1e-6, atol=1e-12)
+
+
+def test_sightings_need_the_intrinsics_and_cannot_be_mixed_with_points():
+    seen, project = sighted(4)
+    with pytest.raises(RegistrationError, match="need the capture's Intrinsics") as caught:
+        register(seen, project)
+    assert one_sentence(str(caught.value))
+    seen["S1"] = seen["S1"].point
+    with pytest.raises(RegistrationError, match="mix sightings") as caught:
+        register(seen, project, intrinsics=CAM)
+    assert one_sentence(str(caught.value))
+
+
+@pytest.mark.parametrize("name", ["sigma_survey", "sigma_point"])
+def test_a_standard_deviation_that_is_not_a_positive_length_is_refused(name):
+    camera, project = staked(4)
+    with pytest.raises(RegistrationError, match=name):
+        register(camera, project, **{name: 0.0})
+
+
+def test_the_transform_json_carries_the_covariance_and_reads_without_it(tmp_path):
+    seen, project = sighted(4, sigma_px=1.0, sigma_depth=0.003, sigma_survey=0.002)
+    fit = register(seen, project, intrinsics=CAM)
+    path = write_json(tmp_path / "t.json", fit.to_json())
+    again = read_transform(path)
+    assert np.array_equal(again.covariance, fit.covariance)
+    assert again.predicted_rms == fit.predicted_rms
+    payload = json.loads(path.read_text())
+    del payload["covariance"], payload["predicted_rms"]
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(payload))
+    before = read_transform(old)
+    assert before.covariance is None and math.isnan(before.predicted_rms)
+    assert "covariance" not in before.to_json() and "predicted_rms" not in before.to_json()
+    with pytest.raises(RegistrationError, match="no covariance") as caught:
+        before.point_covariance(np.array([0.0, 0.0, 1.0]))
+    assert one_sentence(str(caught.value))
+
+
+@pytest.mark.parametrize(
+    "covariance",
+    [np.eye(5).tolist(), (np.eye(6) - 2 * np.diag([1, 0, 0, 0, 0, 0])).tolist(), "big", [[1, 2]]],
+)
+def test_a_bad_covariance_in_a_transform_json_is_refused(tmp_path, covariance):
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps({"matrix": np.eye(4).tolist(), "covariance": covariance}))
+    with pytest.raises(RegistrationError, match='"covariance" is not a symmetric') as caught:
+        read_transform(path)
+    assert str(caught.value).startswith(str(path)) and one_sentence(str(caught.value))
+
+
+def test_fv_register_weighs_pixels_and_writes_the_covariance(wall_scene):
+    folder, capture = wall_scene
+    fv(
+        "register",
+        str(capture),
+        "--stakes",
+        str(folder / "stakes.csv"),
+        "--obs",
+        str(folder / "obs.csv"),
+        "--json",
+        str(folder / "weighed.json"),
+    )
+    fit = read_transform(folder / "weighed.json")
+    assert fit.covariance.shape == (6, 6) and 0.0005 < fit.predicted_rms < 0.02
+    centre = np.array([0.0, 0.0, 1.5])
+    error = np.linalg.norm(fit.to_project(centre) - apply(TRUE, centre))
+    assert error < 3 * math.sqrt(np.trace(fit.point_covariance(centre)))

@@ -16,10 +16,15 @@ from fv_bim.model import open_model
 from fv_bim.stakes import (
     MAX_STAKE_COORDINATE,
     Observations,
+    StakeSighting,
+    depth_noise_share,
     observe,
     read_observations,
+    read_stake_markers,
     read_stakes,
+    sightings,
 )
+from fv_vision.camera import D455
 from fv_vision.capture import Capture
 from fv_vision.errors import FvWarning, ModelError, StakeError
 from fv_vision.filters import filter_capture
@@ -81,6 +86,34 @@ def test_the_largest_plausible_coordinate_is_kept(tmp_path):
     northing = f"{MAX_STAKE_COORDINATE:.1f}"
     path = write(tmp_path / "s.csv", f"name,x,y,z\nS1,500000000.0,{northing},3\n")
     assert read_stakes(path)["S1"][1] == MAX_STAKE_COORDINATE
+
+
+def test_the_marker_column_gives_each_stakes_apriltag_id_and_read_stakes_ignores_it(tmp_path):
+    path = write(tmp_path / "s.csv", "name,x,y,z,Marker\nS1,0,0,0, 7\nS2,1,0,0,\nS3,0,1,0,586\n")
+    assert read_stake_markers(path) == {"S1": 7, "S3": 586}
+    assert list(read_stakes(path)) == ["S1", "S2", "S3"]
+    plain = write(tmp_path / "plain.csv", "name,x,y,z\nS1,0,0,0\n")
+    assert read_stake_markers(plain) == {}
+
+
+@pytest.mark.parametrize("marker", ["7.5", "-1", "x", "587", "1e2"])
+def test_a_marker_that_is_no_apriltag_id_is_refused_naming_the_line(tmp_path, marker):
+    path = write(tmp_path / "s.csv", f"name,x,y,z,marker\nS1,0,0,0,3\nS2,1,0,0,{marker}\n")
+    with pytest.raises(StakeError) as caught:
+        read_stake_markers(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path} line 3: field marker of stake 'S2' is '{marker}'")
+    assert "AprilTag 36h11 id" in message and "\n" not in message
+
+
+def test_a_marker_on_two_stakes_is_refused_naming_both_lines_and_the_id(tmp_path):
+    path = write(tmp_path / "s.csv", "name,x,y,z,marker\nS1,0,0,0,12\n\nS2,1,0,0,4\nS3,0,1,0,12\n")
+    with pytest.raises(StakeError) as caught:
+        read_stake_markers(path)
+    assert str(caught.value) == (
+        f"{path}: marker 12 is on stake 'S1' (line 2) and on stake 'S3' (line 5); expected "
+        "each AprilTag id on one stake."
+    )
 
 
 def test_a_missing_stakes_file_and_an_unknown_crs_are_refused(tmp_path):
@@ -337,3 +370,59 @@ def test_observations_with_a_column_of_the_other_kind_are_refused(tmp_path):
     path.write_text("name,u,v,z\nS1,100,120,1.5\n")
     with pytest.raises(StakeError, match="the column\\(s\\) z beside u,v"):
         read_observations(path)
+
+
+def test_sightings_keep_the_pixel_the_depth_and_their_standard_deviations(wall_capture):
+    observations = Observations("pixel", WALL)
+    seen = sightings(observations, wall_capture, sigma_px={"E": 0.3})
+    points = observe(observations, wall_capture)
+    share = depth_noise_share(wall_capture.frames)
+    for name, (u, v) in WALL.items():
+        sighting = seen[name]
+        assert isinstance(sighting, StakeSighting) and sighting.pixel.tolist() == [u, v]
+        assert np.allclose(sighting.point, points[name], atol=1e-12)
+        expected = share * D455.depth_rms(sighting.point[2], wall_capture.intrinsics.fx)
+        assert sighting.sigma_depth == pytest.approx(expected, rel=1e-9)
+        # A wall facing the camera: over a pixel its depth changes by far less than its noise.
+        assert np.abs(sighting.depth_slope).max() < 0.2 * sighting.sigma_depth
+        assert sighting.sigma_px == (0.3 if name == "E" else 1.0)
+
+
+def test_a_sighting_on_a_slanted_surface_ties_its_depth_to_its_pixel():
+    cam = d455_intrinsics(212, 120)
+    v, u = np.mgrid[0:120, 0:212]
+    depth = 1.0 / (1 / 1.5 + 0.002 * (u - 106) - 0.001 * (v - 60))
+    seen = sightings(Observations("pixel", {"P": (50.0, 40.0)}), depth, cam)["P"]
+    z = seen.point[2]
+    # d(1/z) = 0.002 du - 0.001 dv, so dz/du = -0.002 z² and dz/dv = 0.001 z².
+    assert seen.depth_slope == pytest.approx([-0.002 * z**2, 0.001 * z**2], rel=0.01)
+    covariance = seen.covariance
+    assert covariance[0, 2] == pytest.approx(seen.depth_slope[0]) and covariance[1, 1] == 1.0
+    assert seen.sigma_depth == pytest.approx(float(D455.depth_rms(z, cam.fx)))  # one frame
+
+
+def test_a_sighting_outside_the_image_names_the_file_the_stake_and_the_image_size(tmp_path):
+    cam = d455_intrinsics(212, 120)
+    path = write(tmp_path / "obs.csv", "name,u,v\nS1,10,10\nS7,212.5,3\n")
+    with pytest.raises(StakeError) as caught:
+        sightings(read_observations(path), np.full((120, 212), 2.0), cam)
+    assert str(caught.value) == (
+        f"{path}: stake 'S7': pixel (212.5, 3) is outside the 212x120 depth image."
+    )
+
+
+def test_sightings_refuse_camera_points_and_bad_standard_deviations(tmp_path):
+    cam = d455_intrinsics(212, 120)
+    depth = np.full((120, 212), 2.0)
+    points = read_observations(write(tmp_path / "c.csv", "name,x,y,z\nS1,0.1,-0.2,1.5\n"))
+    with pytest.raises(StakeError, match="camera-frame observations .* have no pixel"):
+        sightings(points, depth, cam)
+    pixels = Observations("pixel", {"S1": (100.0, 60.0)})
+    with pytest.raises(StakeError, match="sigma_px of stake 'S1' is 0"):
+        sightings(pixels, depth, cam, sigma_px=0)
+    with pytest.raises(StakeError, match="sigma_px names S9, which is not observed"):
+        sightings(pixels, depth, cam, sigma_px={"S9": 0.3})
+    with pytest.raises(StakeError, match="frames is 0"):
+        sightings(pixels, depth, cam, frames=0)
+    with pytest.raises(StakeError, match="sigma_depth is 0"):
+        StakeSighting(pixel=(1.0, 2.0), point=(0.0, 0.0, 1.0), sigma_px=1.0, sigma_depth=0)
