@@ -39,7 +39,7 @@ ELEMENT = "2wm$rOUkDVYxf97ugwTJKF"
 STAKES_USED = 4
 
 
-def one_run(model, seed: int, sigma_px: float) -> dict:
+def one_run(model, seed: int, sigma_px: float, depth_share: float | None) -> dict:
     rng = np.random.default_rng(seed)
     distance = rng.uniform(1.5, 2.5)
     axes = frame_face(model, ELEMENT).axes
@@ -60,7 +60,11 @@ def one_run(model, seed: int, sigma_px: float) -> dict:
         pixels = {n: sim.observations[n] + rng.normal(0, sigma_px, 2) for n in names}
         depth = filter_capture(capture)
         seen = sightings(
-            Observations("pixel", pixels), depth, capture.intrinsics, sigma_px=sigma_px
+            Observations("pixel", pixels),
+            depth,
+            capture.intrinsics,
+            sigma_px=sigma_px,
+            depth_share=depth_share,
         )
         registration = register(seen, stakes, intrinsics=capture.intrinsics)
         check = check_capture(model, capture, registration, elements=[ELEMENT], depth=depth)
@@ -92,16 +96,24 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--sigma-px", type=float, default=1.0)
+    parser.add_argument(
+        "--depth-share",
+        type=float,
+        default=None,
+        help="the stakes' depth sigma as a share of the one-frame law (default the "
+        "registration's, 0.61 for 30 frames; the simulator's stakes read to about 0.22)",
+    )
     parser.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = parser.parse_args()
     model = open_model(MODEL)
-    runs = [one_run(model, 7919 * k + 3, args.sigma_px) for k in range(args.runs)]
+    runs = [one_run(model, 7919 * k + 3, args.sigma_px, args.depth_share) for k in range(args.runs)]
     covered = sum(r["covered"] for r in runs)
     widths = [r["band_mm"] for r in runs]
     errors = [abs(r["hausdorff_mm"] - r["true_hausdorff_mm"]) for r in runs]
     summary = {
         "runs": len(runs),
         "sigma_px": args.sigma_px,
+        "depth_share": args.depth_share,
         "covered": covered,
         "coverage": covered / len(runs),
         "band_mm_median": statistics.median(widths),
@@ -121,7 +133,8 @@ def main() -> int:
     )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = f"uncertainty_{args.sigma_px:g}px.json"
+    share = "default" if args.depth_share is None else f"{args.depth_share:g}"
+    name = f"uncertainty_{args.sigma_px:g}px_depth_{share}.json"
     (out / name).write_text(json.dumps({"summary": summary, "runs": runs}, indent=1) + "\n")
     return 0
 
