@@ -670,8 +670,10 @@ class _Context:
 
     def _uncertainty(self, measured, planned, region: PlaneRegion | None) -> float:
         """The 95 % half-width of the Hausdorff distance of these matched vertices, metres:
-        their corners' noise on ``region`` and the registration's (NaN with no vertices)."""
-        if region is None or not len(measured):
+        their corners' noise on ``region`` and the registration's (NaN with no vertices, and
+        for a registration without a covariance: a band without the pose would claim too
+        much)."""
+        if region is None or not len(measured) or self.registration.covariance is None:
             return math.nan
         intrinsics = self.capture.intrinsics
         camera = self.registration.to_camera(np.asarray(measured, np.float64))
