@@ -4,12 +4,15 @@ A capture is made in two stages. First the scene is ray-cast exactly, one ray th
 pixel centre (and a few sub-pixel rays where a depth edge crosses a pixel): the frame is the
 extrusion of a polygon with holes (front face, back face and every side face of its boards,
 the inner sides of the holes included) in front of an optional fronto-parallel wall; a scene
-(:func:`simulate_scene`) holds several such solids, each with its own pose, and round survey
-targets facing the camera. Then a
-D4xx stereo model (:class:`StereoModel`) turns the geometric depth into what the camera
-reports, frame by frame, in disparity space: correlated noise with a static and a temporal
-part, subpixel and depth quantisation, dropouts, flying pixels at depth edges, occlusion
-shadows and the working range.
+(:func:`simulate_scene`) holds several such solids, each with its own pose, and survey
+targets: round discs facing the camera, or square plates carrying an AprilTag 36h11 (the
+stake markers), facing it or turned. Then a D4xx stereo model (:class:`StereoModel`) turns
+the geometric depth into what the camera reports, frame by frame, in disparity space:
+correlated noise with a static and a temporal part, subpixel and depth quantisation,
+dropouts, flying pixels at depth edges, occlusion shadows and the working range. The capture
+also carries a few frames of the left infrared image, pixel-aligned with depth
+(:class:`InfraredModel`: the printed tags, anti-aliased, the optics' blur, exposure, shot and
+read noise, and with the emitter on the projector's dots).
 
 Frames of the paper (Lacny & Zhang) are given in their own plane: local x right, y up, z out of
 the front face towards the viewer; the front face is at z = 0 and the boards occupy
@@ -30,13 +33,16 @@ Example: the paper's square frame 1 m in front of a D455, rendered without senso
 from __future__ import annotations
 
 from ..camera import D455
+from ._infrared import PLATE_MARGIN, TAG_CELLS, InfraredModel
 from ._raycast import SURFACES
 from ._scene import FRAME_RATE as FRAME_RATE
 from ._scene import (
+    IR_FRAMES,
     MAX_DEPTH_VALUES,
     MAX_FRAMES,
     MAX_IMAGE_SIDE,
     STAKE_RADIUS,
+    TAG_SIZE,
     SceneCapture,
     SimCapture,
     board_seed,
@@ -62,9 +68,14 @@ __all__ = [
     "SURFACES",
     "FrameShape",
     "StereoModel",
+    "InfraredModel",
     "SimCapture",
     "SceneCapture",
     "STAKE_RADIUS",
+    "TAG_SIZE",
+    "TAG_CELLS",
+    "PLATE_MARGIN",
+    "IR_FRAMES",
     "paper_frame",
     "pose_facing",
     "d455_intrinsics",

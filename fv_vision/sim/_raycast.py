@@ -1,5 +1,5 @@
 """The exact geometric render: rays through pixel centres (and sub-pixels at depth edges)
-cast at solids, round targets and the wall."""
+cast at solids, round targets, square marker plates and the wall."""
 
 from __future__ import annotations
 
@@ -115,10 +115,50 @@ class Disc:
         return np.where(hit, t, np.inf), np.where(hit, _STAKE, _NONE).astype(np.uint8)
 
 
-class Objects:
-    """Everything in front of the wall: the first hit over several solids and discs."""
+class Plate:
+    """A square plate carrying a printed tag, with its centre on the target.
 
-    def __init__(self, objects: Sequence[Solid | Disc]) -> None:
+    centre : (3,) metres, camera frame. normal : (3,) unit, pointing from the plate towards
+    the viewer. The plate's own axes: ``down`` is the camera's +y laid into the plate's
+    plane (a stake's plate stands upright), ``right = normal x down``; for a plate facing the
+    camera squarely they are the camera's +y and +x, so the tag is seen as printed.
+    half : half the plate's side, metres.
+    """
+
+    def __init__(self, centre: np.ndarray, normal: np.ndarray, half: float) -> None:
+        self.centre = centre
+        self.normal = normal
+        down = np.array([0.0, 1.0, 0.0]) - normal[1] * normal
+        self.down = down / np.linalg.norm(down)
+        self.right = np.cross(normal, self.down)
+        self.half = half
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`Solid.cast`: t : (n,) float64 (inf on a miss), surface : (n,) uint8."""
+        d = np.asarray(directions, np.float64)
+        o = np.broadcast_to(np.asarray(origins, np.float64), d.shape)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((self.centre - o) @ self.normal) / (d @ self.normal)
+        a, b = self.local(o + t[:, None] * d)
+        hit = (t > _EPS) & (np.abs(a) <= self.half) & (np.abs(b) <= self.half)
+        return np.where(hit, t, np.inf), np.where(hit, _STAKE, _NONE).astype(np.uint8)
+
+    def local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points (n, 3) camera frame on the plate's plane -> (right, down) metres from its centre."""
+        offset = points - self.centre
+        return offset @ self.right, offset @ self.down
+
+    def corners(self, half: float) -> np.ndarray:
+        """(4, 3) metres, camera frame: the corners of the centred square of half side ``half``,
+        top-left, top-right, bottom-right, bottom-left (the order OpenCV reports a marker's)."""
+        signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], np.float64) * half
+        return self.centre + signs[:, :1] * self.right + signs[:, 1:] * self.down
+
+
+class Objects:
+    """Everything in front of the wall: the first hit over several solids, discs and plates."""
+
+    def __init__(self, objects: Sequence[Solid | Disc | Plate]) -> None:
         self.objects = tuple(objects)
 
     def cast(self, origins, directions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -154,7 +194,7 @@ def render(objects, camera, sensor, wall_distance, model) -> Render:
     height, width = camera.shape
     v, u = np.mgrid[0:height, 0:width].astype(np.float64)
     rays = camera.rays(u, v).reshape(-1, 3)
-    depth, surface, owner = _cast_scene(objects, rays, wall_distance)
+    depth, surface, owner = cast_scene(objects, rays, wall_distance)
     shadow = np.zeros(depth.shape, bool)
     if model.shadows:
         shadow = _shadow_mask(objects, rays, depth, sensor.baseline)
@@ -169,17 +209,21 @@ def render(objects, camera, sensor, wall_distance, model) -> Render:
     )
 
 
-def _cast_scene(objects, rays, wall_distance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Depth (camera z, NaN for no hit), surface and owner of rays from the camera origin."""
-    t, surface, owner = objects.cast(np.zeros(3), rays)
+def cast_scene(
+    objects, rays, wall_distance, origin: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Depth (camera z, NaN for no hit), surface and owner of rays from the camera origin (or
+    from ``origin``, (3,) metres, camera frame: the projector's rays)."""
+    start = np.zeros(3) if origin is None else origin
+    t, surface, owner = objects.cast(start, rays)
     if wall_distance is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
-            t_wall = wall_distance / rays[:, 2]
+            t_wall = (wall_distance - start[2]) / rays[:, 2]
         behind = (t_wall > 0) & (t_wall < t)
         t = np.where(behind, t_wall, t)
         surface = np.where(behind, _WALL, surface).astype(np.uint8)
         owner = np.where(behind, -1, owner).astype(np.int32)
-    depth = t * rays[:, 2]
+    depth = start[2] + t * rays[:, 2]
     depth[~np.isfinite(depth)] = np.nan
     return depth, surface, owner
 
@@ -210,7 +254,7 @@ def _hidden_reason(objects, index, centre, camera, sensor, wall_distance, model)
     if not (-0.5 <= u < camera.width - 0.5 and -0.5 <= v < camera.height - 0.5):
         return f"outside the image at ({u:.1f}, {v:.1f})"
     ray = (centre / centre[2])[None]
-    _, _, owner = _cast_scene(objects, ray, wall_distance)
+    _, _, owner = cast_scene(objects, ray, wall_distance)
     if owner[0] != index:
         return "hidden behind the wall" if owner[0] < 0 else f"hidden behind object {owner[0]}"
     if model.shadows and _shadow_mask(objects, ray, np.array([centre[2]]), sensor.baseline)[0]:
@@ -254,5 +298,5 @@ def _subsample_depths(objects, camera, pixels, wall_distance, count) -> np.ndarr
     du, dv = (grid.ravel() for grid in np.meshgrid(offsets, offsets))
     v, u = np.divmod(pixels, camera.width)
     rays = camera.rays(u[:, None] + du, v[:, None] + dv).reshape(-1, 3)
-    depth, _, _ = _cast_scene(objects, rays, wall_distance)
+    depth, _, _ = cast_scene(objects, rays, wall_distance)
     return np.where(np.isnan(depth), np.inf, depth).reshape(len(pixels), count * count)

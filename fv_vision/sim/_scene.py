@@ -11,12 +11,24 @@ from ..camera import D455, Intrinsics, StereoSensor
 from ..capture import Capture
 from ..errors import FvError
 from ..transforms import apply, check_transform
-from ._raycast import SURFACES, Disc, Objects, Solid, render, target_visibility
+from ._infrared import (
+    PLATE_MARGIN,
+    TAG_CELLS,
+    InfraredModel,
+    Tag,
+    check_markers,
+    check_normals,
+    infrared_frames,
+    tag_albedo,
+)
+from ._raycast import SURFACES, Disc, Objects, Plate, Solid, render, target_visibility
 from ._shapes import BOARD_FACE, FrameShape, d455_intrinsics
 from ._stereo import DEPTH_SCALE, StereoModel, at_least, stereo_frames
 
 FRAME_RATE = 30.0  # frames per second, for the timestamps
 STAKE_RADIUS = 0.03  # a round survey target's radius, metres
+TAG_SIZE = 0.15  # the black square's side of a stake's AprilTag, metres
+IR_FRAMES = 3  # infrared frames a simulated capture carries (emitter off, like fv capture's)
 # Hostile sizes are refused before anything is allocated. Ten seconds at 30 frames/s is more
 # than any capture the library averages; no depth camera streams more than 4096 px a side.
 MAX_FRAMES = 300
@@ -86,6 +98,9 @@ def simulate_capture(
     wall_distance: float | None = 2.5,
     noise: bool = True,
     seed: int = 0,
+    ir_frames: int = IR_FRAMES,
+    emitter: bool = False,
+    infrared: InfraredModel | None = None,
     **model_options,
 ) -> SimCapture:
     """Simulate ``frames`` depth frames of ``shape`` placed by ``pose`` (local -> camera).
@@ -97,7 +112,8 @@ def simulate_capture(
     the exact geometric depth rounded to 1 mm. ``model_options`` override single fields of
     that model (``shadows=True``, ``flying=0.0``, ...). The result depends only on the
     arguments: the same ``seed`` gives the same frames. Timestamps are at 30 frames/s; the
-    colour image is flat per surface (grey wall, pine front, darker sides), aligned to depth.
+    colour image is flat per surface (grey wall, pine front, darker sides), aligned to depth;
+    ``ir_frames`` infrared frames, ``emitter`` and ``infrared`` are as in :func:`simulate_scene`.
     A scene of one solid rendered by :func:`simulate_scene` gives the same frames. Sizes are
     refused beyond :data:`MAX_FRAMES` frames, :data:`MAX_IMAGE_SIDE` pixels a side and
     :data:`MAX_DEPTH_VALUES` depth values in all.
@@ -117,6 +133,9 @@ def simulate_capture(
         wall_distance=wall_distance,
         noise=noise,
         seed=seed,
+        ir_frames=ir_frames,
+        emitter=emitter,
+        infrared=infrared,
         **model_options,
     )
     pose = scene.poses[0]
@@ -145,11 +164,19 @@ class SceneCapture:
     shadow : (H, W) bool, pixels the right imager cannot see (no depth in any frame); all
         False when the model has ``shadows=False``.
     shapes, poses : the solids as given, poses (4, 4) float64 local -> camera.
-    targets : (T, 3) float64, metres, camera frame: the centres of the round targets, each a
-        flat disc of ``target_radius`` facing the camera (fronto-parallel, so every pixel of
-        a disc has the depth of its centre).
+    targets : (T, 3) float64, metres, camera frame: the centres of the targets. A round one is
+        a flat disc of ``target_radius`` facing the camera (fronto-parallel, so every pixel of
+        a disc has the depth of its centre); one with a marker is a square plate carrying the
+        tag, centred on the target.
     target_hidden : per target, "" when its centre is seen (in the image, in front of the
         camera, not hidden behind anything, not in the stereo shadow), else why not.
+    markers : per target, its AprilTag 36h11 id, or None for a round target.
+    tag_size : the black square's side of every tag, metres.
+    tag_corners : (T, 4, 3) float64, metres, camera frame: the corners of each tag's black
+        square, top-left, top-right, bottom-right, bottom-left as printed (OpenCV's order);
+        NaN for round targets.
+    marker_normals : (T, 3) float64, unit, camera frame: each plate's normal, towards the
+        viewer (NaN for round targets).
     """
 
     capture: Capture
@@ -162,13 +189,30 @@ class SceneCapture:
     targets: np.ndarray
     target_radius: float
     target_hidden: tuple[str, ...]
+    markers: tuple[int | None, ...] = ()
+    tag_size: float = TAG_SIZE
+    tag_corners: np.ndarray | None = None
+    marker_normals: np.ndarray | None = None
 
     @property
     def target_pixels(self) -> np.ndarray:
-        """(T, 2) float64 (u, v): where the targets' centres project (NaN behind the camera)."""
+        """(T, 2) float64 (u, v): where the targets' centres project (NaN behind the camera).
+        A tag's centre projects where the diagonals of its projected corners cross."""
         pixels = np.full((len(self.targets), 2), np.nan)
         ahead = self.targets[:, 2] > 0
         pixels[ahead] = self.capture.intrinsics.project(self.targets[ahead])
+        return pixels
+
+    @property
+    def tag_pixels(self) -> np.ndarray:
+        """(T, 4, 2) float64 (u, v): where each tag's corners project, in the order of
+        ``tag_corners`` (NaN for round targets and corners behind the camera)."""
+        corners = np.full((len(self.targets), 4, 3), np.nan)
+        if self.tag_corners is not None:
+            corners = self.tag_corners
+        pixels = np.full((len(self.targets), 4, 2), np.nan)
+        ahead = corners[..., 2] > 0
+        pixels[ahead] = self.capture.intrinsics.project(corners[ahead])
         return pixels
 
     @property
@@ -186,23 +230,43 @@ def simulate_scene(
     *,
     targets: np.ndarray | Sequence[Sequence[float]] = (),
     target_radius: float = STAKE_RADIUS,
+    markers: Sequence[int | None] | None = None,
+    tag_size: float = TAG_SIZE,
+    marker_normals: np.ndarray | Sequence[float] | None = None,
     frames: int = 30,
     intrinsics: Intrinsics | None = None,
     sensor: StereoSensor = D455,
     wall_distance: float | None = 2.5,
     noise: bool = True,
     seed: int = 0,
+    ir_frames: int = IR_FRAMES,
+    emitter: bool = False,
+    infrared: InfraredModel | None = None,
     **model_options,
 ) -> SceneCapture:
-    """Simulate ``frames`` depth frames of several solids and round targets in one view.
+    """Simulate ``frames`` depth frames of several solids and survey targets in one view, and
+    ``ir_frames`` frames of the left infrared image.
 
     solids : (shape, pose) pairs, each a :class:`FrameShape` placed by its own (4, 4) local ->
     camera pose, so one board of a frame can be moved alone. targets : (T, 3) metres, camera
     frame, the centres of flat discs of ``target_radius`` metres facing the camera (survey
-    stakes, so a stake observed as a pixel has depth around it); surface ``"stake"``. The
-    other arguments are those of :func:`simulate_capture`. Every sensor effect works across
-    objects: any solid or target casts a stereo shadow on whatever is behind it, and flying
-    pixels and edge dropouts happen at every depth edge.
+    stakes, so a stake observed as a pixel has depth around it); surface ``"stake"``.
+    markers : one AprilTag 36h11 id per target, or None for a round disc (all None by
+    default): a target with an id is a flat square plate, centred on the target, carrying the
+    tag, whose black square is ``tag_size`` metres a side, in a white margin of
+    :data:`PLATE_MARGIN` cells (the plate is 1.5 ``tag_size`` across). marker_normals : (3,)
+    or (T, 3), camera frame, each plate's normal towards the viewer (default (0, 0, -1),
+    facing the camera squarely); the tag stays upright (its top edge level).
+
+    The infrared frames (``capture.ir``, uint8, pixel-aligned with depth) are what the left
+    imager sees of the same scene under uniform ambient light (:class:`InfraredModel`: the
+    optics' blur, shot and read noise with ``noise=True``, none with ``noise=False``);
+    ``emitter=True`` adds the projector's dot pattern, ``ir_frames=0`` leaves ``ir`` None.
+    ``infrared`` overrides the imager model. The other arguments are those of
+    :func:`simulate_capture`. Every sensor effect works across objects: any solid or target
+    casts a stereo shadow on whatever is behind it, and flying pixels and edge dropouts
+    happen at every depth edge. The same ``seed`` gives the same depth and infrared frames;
+    the infrared does not change the depth frames a seed gives.
 
     Example: two boards side by side and a stake below them, without sensor effects.
 
@@ -217,30 +281,65 @@ def simulate_scene(
         >>> u, v = scene.target_pixels[0].round().astype(int)
         >>> SURFACES[scene.surface[v, u]], int(scene.capture.depth[0, v, u])
         ('stake', 1200)
+
+    A stake carrying tag 7 at 1 m: where its black square's top-left corner projects, and
+    the infrared just inside it (the black border) and just outside (the white margin).
+
+        >>> tagged = simulate_scene([], targets=[[0.0, 0.0, 1.0]], markers=[7], frames=1,
+        ...                         intrinsics=d455_intrinsics(424, 240), noise=False)
+        >>> tagged.capture.ir.shape, tagged.tag_pixels[0, 0].round(2).tolist()
+        ((3, 240, 424), [196.75, 102.5])
+        >>> u, v = tagged.tag_pixels[0, 0].round().astype(int)
+        >>> int(tagged.capture.ir[0, v + 2, u + 2]), int(tagged.capture.ir[0, v - 2, u - 2])
+        (13, 187)
     """
     shapes, poses = _check_solids(solids)
     centres, radius = _check_targets(targets, target_radius)
+    tagged = check_markers(markers, len(centres))
+    normals = check_normals(marker_normals, centres)
+    if not (at_least(tag_size, 0.0) and tag_size > 0):
+        raise FvError(f"tag_size is {tag_size}; expected metres > 0.")
     camera = _check_settings(frames, intrinsics, sensor, wall_distance)
+    _check_infrared(ir_frames, camera, infrared)
     model = _resolve_model(noise, model_options)
+    cell = float(tag_size) / TAG_CELLS
+    plates = {
+        k: Plate(centres[k], normals[k], cell * (TAG_CELLS / 2 + PLATE_MARGIN))
+        for k, marker in enumerate(tagged)
+        if marker is not None
+    }
     objects = Objects(
         [
             *(Solid(shape, pose) for shape, pose in zip(shapes, poses, strict=True)),
-            *(Disc(centre, radius) for centre in centres),
+            *(plates[k] if k in plates else Disc(c, radius) for k, c in enumerate(centres)),
         ]
     )
     scene = render(objects, camera, sensor, wall_distance, model)
     depth = stereo_frames(scene, camera, sensor, model, frames, np.random.default_rng(seed))
+    ir = None
+    if ir_frames:
+        tags = {len(shapes) + k: Tag(p, tag_albedo(tagged[k]), cell) for k, p in plates.items()}
+        imager = infrared or (InfraredModel() if noise else InfraredModel.ideal())
+        # The projector sits between the imagers; the dots are there only with the emitter on.
+        projector = np.array([sensor.baseline / 2, 0.0, 0.0]) if emitter else None
+        # The infrared draws from its own stream, so a seed's depth frames stay what they were.
+        rng = np.random.default_rng([seed, 1])
+        ir = infrared_frames(
+            objects, tags, camera, wall_distance, scene, imager, ir_frames, projector, rng
+        )
     names = ", ".join(shape.name for shape in shapes) or "targets"
     capture = Capture(
         depth=depth,
         depth_scale=DEPTH_SCALE,
         intrinsics=camera,
         color=_SURFACE_RGB[scene.surface],
+        ir=ir,
         timestamps=np.arange(frames) * (1000.0 / FRAME_RATE),
         device=f"Intel RealSense {sensor.name} (simulated)",
         source=f"simulated {names}",
     )
     hidden = target_visibility(objects, len(shapes), centres, camera, sensor, wall_distance, model)
+    corners, plate_normals = _tag_truth(plates, len(centres), float(tag_size))
     return SceneCapture(
         capture=capture,
         true_depth=scene.depth,
@@ -252,6 +351,10 @@ def simulate_scene(
         targets=centres,
         target_radius=radius,
         target_hidden=hidden,
+        markers=tagged,
+        tag_size=float(tag_size),
+        tag_corners=corners,
+        marker_normals=plate_normals,
     )
 
 
@@ -314,6 +417,28 @@ def _check_settings(frames, intrinsics, sensor, wall_distance) -> Intrinsics:
     if wall_distance is not None and not (at_least(wall_distance, 0.0) and wall_distance > 0):
         raise FvError(f"wall_distance is {wall_distance}; expected metres > 0 or None.")
     return camera
+
+
+def _tag_truth(plates: dict, count: int, tag_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each target's tag corners (T, 4, 3) and plate normal (T, 3); NaN for round targets."""
+    corners = np.full((count, 4, 3), np.nan)
+    normals = np.full((count, 3), np.nan)
+    for k, plate in plates.items():
+        corners[k] = plate.corners(tag_size / 2)
+        normals[k] = plate.normal
+    return corners, normals
+
+
+def _check_infrared(ir_frames, camera: Intrinsics, infrared) -> None:
+    if not (isinstance(ir_frames, int | np.integer) and 0 <= ir_frames <= MAX_FRAMES):
+        raise FvError(f"ir_frames is {ir_frames!r}; expected an integer from 0 to {MAX_FRAMES}.")
+    if int(ir_frames) * camera.width * camera.height > MAX_DEPTH_VALUES:
+        raise FvError(
+            f"ir_frames is {ir_frames} of {camera.width} x {camera.height} pixels; expected at "
+            f"most {MAX_DEPTH_VALUES:,} infrared values in one simulation."
+        )
+    if infrared is not None and not isinstance(infrared, InfraredModel):
+        raise FvError(f"infrared is {type(infrared).__name__}; expected an InfraredModel or None.")
 
 
 def _resolve_model(noise: bool, options: dict) -> StereoModel:
