@@ -462,6 +462,7 @@ def test_fv_register_prints_the_fit_and_writes_the_transform(wall_scene, capsys)
     assert status == 0
     assert "5 of 5 stakes used, rigid, RMS" in printed and "W5" in printed
     fit = read_transform(out)
+    assert f"the stakes' sigmas predict {1000 * fit.predicted_rms:.1f} mm" in printed
     assert fit.rms < 0.005
     assert_near_truth(fit, limit=0.01)
 

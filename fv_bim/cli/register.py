@@ -109,7 +109,12 @@ def format_registration(source: str, registration: Registration) -> str:
     used = len(registration.residuals) - len(registration.rejected)
     lines = [
         f"{source}: {used} of {len(registration.residuals)} stakes used, {kind}, "
-        f"RMS {1000 * registration.rms:.1f} mm",
+        f"RMS {1000 * registration.rms:.1f} mm"
+        + (
+            f" (the stakes' sigmas predict {1000 * registration.predicted_rms:.1f} mm)"
+            if math.isfinite(registration.predicted_rms)
+            else ""
+        ),
         "camera -> project (metres):",
     ]
     with np.printoptions(precision=6, suppress=True, floatmode="fixed", sign=" "):
