@@ -56,9 +56,11 @@ _CORNER_CLEAR = 2.0
 # the blurred edge itself spreads: beyond it the pixels only repeat the known levels.
 _BLUR_REACH = 1.2
 _REACH = (1.5, 3.0)
-# Fewer pixels than this in a side's band, or sides shorter than this, leave the fit loose.
+# Fewer pixels than this in a side's band, sides shorter than this, or cells narrower than
+# this across a side (its black border) leave the fit loose.
 _MIN_BAND_PIXELS = 24
 _MIN_SIDE_PX = 12.0
+_MIN_CELL_PX = 1.5
 # Levenberg-Marquardt steps of the edge fit; it settles in three to five.
 _STEPS = 8
 # Residuals beyond this many robust sigmas weigh less (Huber): the emitter's bright dots.
@@ -112,7 +114,8 @@ def find_markers(
     ids : the ids to look for (the stakes' markers); None keeps every tag found.
 
     Returns the markers sorted by id. A tag the detector finds but whose sides cannot be
-    fitted (under 12 px a side, cut by the image border) is left out. Raises
+    fitted (under 12 px a side, its black border under 1.5 px wide, cut by the image border)
+    is left out. Raises
     :class:`StakeError` when one id is found twice (two stakes with the same tag), and
     :class:`FvError` for an image or ids of the wrong kind.
     """
@@ -249,10 +252,15 @@ def _refine(grey: np.ndarray, quad: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     frames = [_side_frame(quad, side) for side in range(4)]
     if levels is None or any(frame is None for frame in frames):
         return None
-    cell = float(np.mean([frame[3] for frame in frames])) / TAG_CELLS
-    reach = min(max(cell - _BLUR_REACH, _REACH[0]), _REACH[1])
+    # Across a side a cell is an eighth of the tag's width at right angles to it (from the
+    # side to the opposite one), which foreshortening and shear make shorter than the side.
+    middles, normals = np.array([f[0] for f in frames]), np.array([f[2] for f in frames])
+    across = np.abs(np.sum((np.roll(middles, 2, axis=0) - middles) * normals, axis=1)) / TAG_CELLS
+    if across.min() < _MIN_CELL_PX:
+        return None
+    reaches = np.clip(across - _BLUR_REACH, *_REACH)
     bands = [_band(grey, middle, along, normal, length / 2 - _CORNER_CLEAR, reach)
-             for middle, along, normal, length in frames]  # fmt: skip
+             for (middle, along, normal, length), reach in zip(frames, reaches, strict=True)]  # fmt: skip
     if any(len(band[2]) < _MIN_BAND_PIXELS for band in bands):
         return None
     fitted = _edge_fit(bands, levels)
