@@ -23,16 +23,19 @@ import numpy as np
 
 from fv_vision.capture import Capture
 from fv_vision.errors import FvWarning, StakeError
-from fv_vision.markers import Marker, find_markers
+from fv_vision.markers import Marker, find_markers, marker_point
 
 from .stakes import Observations
 
-__all__ = ["FoundStakes", "find_stakes", "marker_image"]
+__all__ = ["FoundStakes", "find_stakes", "marker_image", "marker_points", "sighting_depths"]
 
 #: The fewest stakes a registration takes.
 MIN_STAKES = 3
 #: Pixels: the least standard deviation a marker's centre is given on each axis.
 MIN_SIGMA_PX = 0.1
+#: Pixels of depth kept round a tag's quad when only the tags' depth is filtered: beyond the
+#: spatial filter's reach, so the depth over the tag is what the whole image's filter gives.
+_CROP_MARGIN = 8
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -73,11 +76,14 @@ def marker_image(capture: Capture) -> tuple[np.ndarray, str]:
     )
 
 
-def find_stakes(capture: Capture, markers: Mapping[str, int]) -> FoundStakes:
+def find_stakes(
+    capture: Capture, markers: Mapping[str, int], *, least: int = MIN_STAKES
+) -> FoundStakes:
     """The stakes whose ``markers`` (stake name -> AprilTag 36h11 id) the capture shows.
 
     Raises :class:`StakeError` when no stake has a marker, when the capture has no image to
-    look in, when one tag is found twice, or when fewer than three stakes are found.
+    look in, when one tag is found twice, or when fewer than ``least`` stakes are found
+    (three by default, what a registration takes).
     """
     if not markers:
         raise StakeError(
@@ -99,10 +105,11 @@ def find_stakes(capture: Capture, markers: Mapping[str, int]) -> FoundStakes:
         warnings.warn(
             f"{source}: tags found that no stake carries: {listed}.", FvWarning, stacklevel=2
         )
-    if len(named) < MIN_STAKES:
+    if len(named) < least:
         raise StakeError(
             f"{source}: found {len(named)} of the {len(markers)} stakes' markers in its "
-            f"{kind} image; expected at least {MIN_STAKES} to register the camera."
+            f"{kind} image; expected at least {least}"
+            + (" to register the camera." if least == MIN_STAKES else ".")
         )
     pixels = {name: marker.centre for name, marker in named.items()}
     return FoundStakes(
@@ -117,3 +124,80 @@ def find_stakes(capture: Capture, markers: Mapping[str, int]) -> FoundStakes:
         unknown=unknown,
         image_kind=kind,
     )
+
+
+def sighting_depths(
+    points: Mapping[str, tuple[np.ndarray, float]],
+) -> dict[str, tuple[float, float]]:
+    """The stakes' depths for :func:`fv_bim.stakes.sightings` (``depths=``) from their tags'
+    points (:func:`marker_points`): name -> (depth along the optical axis, its standard
+    deviation), metres. Hundreds of samples over a tag read its depth better than the window
+    round one pixel does.
+
+        >>> sighting_depths({"S1": (np.array([0.0, 0.6, 0.8]), 0.001)})
+        {'S1': (0.8, 0.0008)}
+    """
+    return {
+        # The sigma along the ray, as one along the optical axis (the sighting's depth).
+        name: (float(point[2]), float(sigma * point[2] / np.linalg.norm(point)))
+        for name, (point, sigma) in points.items()
+    }
+
+
+def marker_points(
+    capture: Capture, found: FoundStakes, *, sensor=None
+) -> dict[str, tuple[np.ndarray, float]]:
+    """Each found stake's 3D point and its sigma along the ray, as
+    :func:`fv_vision.markers.marker_point` gives it on the filtered capture: name -> ((3,)
+    float64 metres, camera frame; metres). Only the depth round each tag is filtered (its
+    quad's box and a margin beyond the spatial filter's reach), so this takes milliseconds
+    where filtering the whole capture takes a second; the depth over the tag is the whole
+    filter's. sensor : the noise model (default the capture's device's).
+
+    A tag whose depth fits no plane (or has too little depth) gets no point, with a warning
+    naming its stake; the others are kept.
+    """
+    import dataclasses as _dataclasses
+
+    from fv_vision.camera import sensor_for_device
+    from fv_vision.filters import spatial_filter, temporal_filter
+
+    sensor = sensor or sensor_for_device(capture.device)
+    height, width = capture.depth.shape[1:]
+    points = {}
+    for name, marker in found.markers.items():
+        low = np.maximum(np.floor(marker.corners.min(axis=0)).astype(int) - _CROP_MARGIN, 0)
+        high = np.minimum(
+            np.ceil(marker.corners.max(axis=0)).astype(int) + _CROP_MARGIN + 1, (width, height)
+        )
+        (u0, v0), (u1, v1) = low, high
+        # The crop's own intrinsics: the same rays, its principal point moved with it.
+        intrinsics = _dataclasses.replace(
+            capture.intrinsics,
+            width=int(u1 - u0),
+            height=int(v1 - v0),
+            ppx=capture.intrinsics.ppx - u0,
+            ppy=capture.intrinsics.ppy - v0,
+        )
+        depth = temporal_filter(
+            capture.depth[:, v0:v1, u0:u1],
+            capture.depth_scale,
+            sensor=sensor,
+            fx=intrinsics.fx,
+            one_view=False,
+            source=capture.source,
+        )
+        depth = spatial_filter(depth, intrinsics, sensor=sensor)
+        shifted = _dataclasses.replace(
+            marker, corners=marker.corners - low, centre=marker.centre - low
+        )
+        try:
+            points[name] = marker_point(depth, intrinsics, shifted, sensor=sensor)
+        except StakeError as error:
+            warnings.warn(
+                f"{capture.source or 'capture'}: stake {name!r}: {error} It gets no 3D point "
+                "from its tag.",
+                FvWarning,
+                stacklevel=2,
+            )
+    return points

@@ -31,10 +31,21 @@ from fv_vision.transforms import apply, invert
 
 from .model import Model, axis_placement_matrix, placement_matrix
 
-__all__ = ["MapConversion", "STAKE_OBJECT_TYPE", "map_conversion", "stakes_from_model"]
+__all__ = [
+    "MapConversion",
+    "STAKE_MARKER_PROPERTY",
+    "STAKE_OBJECT_TYPE",
+    "STAKE_PSET",
+    "map_conversion",
+    "stake_markers_from_model",
+    "stakes_from_model",
+]
 
 #: The ObjectType that marks an IfcAnnotation as a stake.
 STAKE_OBJECT_TYPE = "Stake"
+#: The property set and property (IfcInteger) that give the AprilTag 36h11 id printed on a
+#: stake annotation's stake, as a stakes CSV's ``marker`` column does.
+STAKE_PSET, STAKE_MARKER_PROPERTY = "FV_Stake", "Marker"
 
 # A Scale this close to the unit ratio is the ratio times a grid factor (UTM's is within
 # 0.04 %); further off it is a different mistake, not a grid factor.
@@ -64,6 +75,42 @@ def stakes_from_model(model: Model) -> dict[str, np.ndarray]:
             f"{STAKE_OBJECT_TYPE!r}, or give a stakes CSV."
         )
     return stakes
+
+
+def stake_markers_from_model(model: Model) -> dict[str, int]:
+    """The AprilTag 36h11 id printed on each stake the model carries: the ``Marker`` property
+    (IfcInteger) of the stake annotation's ``FV_Stake`` property set, as a stakes CSV's
+    ``marker`` column gives it. A stake without one is a plain stake and is not listed.
+
+    Raises :class:`StakeError` for an id that is not a whole number from 0 to 586, or one id
+    on two stakes (each printed tag is unique).
+    """
+    import ifcopenshell.util.element
+
+    from .stakes import MARKER_IDS
+
+    markers: dict[str, int] = {}
+    for annotation in model.file.by_type("IfcAnnotation"):
+        if (annotation.ObjectType or "").strip().lower() != STAKE_OBJECT_TYPE.lower():
+            continue
+        pset = ifcopenshell.util.element.get_pset(annotation, STAKE_PSET) or {}
+        value = pset.get(STAKE_MARKER_PROPERTY)
+        if value is None:
+            continue
+        name = (annotation.Name or "").strip()
+        if isinstance(value, bool) or not isinstance(value, int) or value not in MARKER_IDS:
+            raise StakeError(
+                f"{model.path.name}: stake {name!r} has {STAKE_PSET}.{STAKE_MARKER_PROPERTY} "
+                f"{value!r}; expected an AprilTag 36h11 id, a whole number from 0 to 586."
+            )
+        other = next((n for n, m in markers.items() if m == value), None)
+        if other is not None:
+            raise StakeError(
+                f"{model.path.name}: marker {value} is on stake {other!r} and on stake {name!r}; "
+                "each printed tag must be unique."
+            )
+        markers[name] = int(value)
+    return markers
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

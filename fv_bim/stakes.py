@@ -291,6 +291,12 @@ def read_observations(path: str | os.PathLike) -> Observations:
         raise StakeError(f"{path} line {header_line}: the header has no name; expected {expected}.")
     columns = ("u", "v") if pixel else ("x", "y", "z")
     extra = [c for c in header if c not in {"name", *columns}]
+    if camera and "marker" in extra:
+        raise StakeError(
+            f"{path} line {header_line}: is a stakes file (name,x,y,z,marker: surveyed points, "
+            "project frame), not observations of where the camera sees the stakes; expected "
+            f"{expected} (e.g. from fv observe), or no observations to find the markers."
+        )
     if extra:
         raise StakeError(
             f"{path} line {header_line}: the header has the column(s) {', '.join(extra)} "
@@ -432,6 +438,7 @@ def sightings(
     frames: int | None = None,
     sigma_px: float | Mapping[str, float] = DEFAULT_SIGMA_PX,
     depth_share: float | None = None,
+    depths: Mapping[str, tuple[float, float]] | None = None,
 ) -> dict[str, StakeSighting]:
     """The observed stakes' pixels with their depths, each with its standard deviation, for a
     registration that weighs them (:func:`fv_bim.register.register`): name →
@@ -451,6 +458,10 @@ def sightings(
         does not name.
     depth_share : the depth's standard deviation as a share of the one-frame noise; default
         :func:`depth_noise_share` of ``frames``.
+    depths : stake name -> (depth, its standard deviation), metres, read better elsewhere
+        than at the pixel: a marker's, from the plane of the depth over the whole tag
+        (:func:`fv_bim.find_stakes.sighting_depths`). The stakes it names take these
+        instead; their slope is still read round the pixel.
 
     Raises :class:`StakeError` as :func:`observe` does (naming the file, the stake and, for a
     pixel outside the image, the image's size), and for a standard deviation that is not a
@@ -489,18 +500,30 @@ def sightings(
     read = functools.partial(
         depth_at, depth, intrinsics=intrinsics, sensor=sensor, radius=int(radius)
     )
+    given = dict(depths or {})
+    unknown = [name for name in given if name not in observations.values]
+    if unknown:
+        raise StakeError(f"depths name {', '.join(map(str, unknown))}; expected observed stakes.")
     seen = {}
     for name, pixel in observations.values.items():
         try:
-            z = read(*pixel)
+            window = read(*pixel)
         except SeedError as error:
-            raise StakeError(f"{label}: stake {name!r}: {error}") from None
+            if name not in given:
+                raise StakeError(f"{label}: stake {name!r}: {error}") from None
+            window = None
+        z, sigma_z = given.get(
+            name, (window, share * float(sensor.depth_rms(window or 1.0, intrinsics.fx)))
+        )
+        # The slope compares the window's depth one pixel over with the window's own here:
+        # one estimator on both sides (a depth read otherwise would differ by its own error).
+        slope = np.zeros(2) if window is None else _depth_slope(read, pixel, window, depth.shape)
         seen[name] = StakeSighting(
             pixel=pixel,
             point=intrinsics.deproject(*pixel, np.array(z)).reshape(3),
             sigma_px=spreads[name],
-            sigma_depth=share * float(sensor.depth_rms(z, intrinsics.fx)),
-            depth_slope=_depth_slope(read, pixel, z, depth.shape),
+            sigma_depth=float(sigma_z),
+            depth_slope=slope,
         )
     return seen
 

@@ -257,8 +257,11 @@ def _temporal_pass(
 
     # numpy releases the GIL in its loops, so tiles can run on both cores (on this loaded
     # shared machine it did not measurably help; on an idle one it should).
-    with concurrent.futures.ThreadPoolExecutor(_THREADS) as pool:
-        counts = sum(pool.map(tile, range(0, pixels, _TILE)))
+    if pixels <= _TILE:  # one tile (a crop round a tag): no pool to start and wait for
+        counts = tile(0)
+    else:
+        with concurrent.futures.ThreadPoolExecutor(_THREADS) as pool:
+            counts = sum(pool.map(tile, range(0, pixels, _TILE)))
     outside, compared = counts[:frames], counts[frames : 2 * frames]
     sampled, few = counts[2 * frames :]
     return result, outside / np.maximum(compared, 1), few / max(sampled, 1)

@@ -4,8 +4,11 @@ Run from the repository: ``python sample_models/make_captures.py``. For each sam
 renders, with ``fv_bim.simulate``, what a D455 would record of the plan model's frame after
 an injected as-built deviation, and writes into ``sample_models/captures/``:
 
-- ``<name>.npz``, 30 frames 848x480 (DESIGN.md's capture format);
-- ``<name>.obs.csv``, where each stake is seen (``name,u,v``);
+- ``<name>.npz``, 30 frames 848x480 (DESIGN.md's capture format) with the left infrared, in
+  which the stakes' AprilTags (the model's ``FV_Stake.Marker``) show: ``fv check`` and
+  ``fv demo`` find the stakes there;
+- ``<name>.obs.csv``, where each stake is seen (``name,u,v``), for the plain-stake path
+  (``fv register --obs``, ``fv check --obs``);
 - ``<name>.truth.json``, what was really built (the camera pose, the moves, the as-built
   face in the camera and project frames);
 
@@ -22,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fv_bim.georef import stake_markers_from_model
 from fv_bim.model import open_model
 from fv_bim.simulate import CameraPose, Move, camera_facing, simulate, write_simulation
 
@@ -34,7 +38,8 @@ RECTANGLE = "0phgXNje1PWPPAgyrtMffC"
 PENTAGON = "0FhvqkWMfQFfFQzXL4Dwmc"
 STUD_WALL = "3zMXg0jFrK8ARQvKAY0Kx4"
 
-# name, model, element, camera (distance m, yaw degrees, roll degrees), moves, description
+# name, model, element, camera (distance m, yaw degrees, roll degrees), moves, description,
+# the verdict the sample is built to show at the default 20 mm tolerance
 SAMPLES = (
     (
         "square_ok",
@@ -43,6 +48,7 @@ SAMPLES = (
         (1.5, 0.0, 0.0),
         (),
         "0.8 x 0.8 m frame, built as planned, 1.5 m away",
+        "PASS",
     ),
     (
         "pentagon_shift_10mm",
@@ -51,6 +57,7 @@ SAMPLES = (
         (1.5, 10.0, 0.0),
         ({"shift": (0.010, 0.0, 0.0)},),
         "pentagon frame (0.525 m sides), 10 mm off along project x, 1.5 m away",
+        "PASS",
     ),
     (
         "rectangle_stud_25mm",
@@ -59,6 +66,7 @@ SAMPLES = (
         (2.0, -15.0, 0.0),
         ({"member": "centre", "along_frame": 0.025},),
         "1.6 x 0.8 m frame whose centre stud is 25 mm off its layout, 2 m away, turned 15°",
+        "FAIL",
     ),
     (
         "stud_wall_rotated_2deg",
@@ -67,6 +75,7 @@ SAMPLES = (
         (2.2, 0.0, 90.0),
         ({"rotate_deg": 2.0},),
         "2.4 x 1.2 m stud wall (mm model) turned 2° in its plane, 2.2 m away, camera in portrait",
+        "FAIL",
     ),
 )
 
@@ -122,16 +131,19 @@ def _seed_pixel(truth: dict, intrinsics) -> list[int]:
 def main() -> None:
     CAPTURES.mkdir(exist_ok=True)
     entries = []
-    for index, (name, model_file, element, (distance, yaw, roll), specs, description) in enumerate(
-        SAMPLES
-    ):
+    for index, sample in enumerate(SAMPLES):
+        name, model_file, element, (distance, yaw, roll), specs, description, verdict = sample
         model = open_model(HERE / model_file)
         camera = CameraPose(
             camera_facing(model, element, distance=distance, yaw_deg=yaw, roll_deg=roll),
             frames=30,
             seed=200 + index,
         )
-        run = simulate(model, [element], camera, moves=_moves(model, element, specs))
+        # The stakes carry the AprilTags the model names, so the capture's infrared shows them.
+        markers = stake_markers_from_model(model)
+        run = simulate(
+            model, [element], camera, moves=_moves(model, element, specs), markers=markers
+        )
         out, _, truth_path = write_simulation(run, CAPTURES / f"{name}.npz")
         truth = json.loads(truth_path.read_text())
         truth["model"] = f"../{model_file}"  # relative to the captures folder, not this machine
@@ -146,6 +158,7 @@ def main() -> None:
                 "stakes": model_file.replace(".ifc", "_stakes.csv"),
                 "element": element,
                 "description": description,
+                "verdict": verdict,
                 "seed": _seed_pixel(truth, camera.intrinsics),
             }
         )

@@ -31,6 +31,7 @@ import ifcopenshell.api.aggregate
 import ifcopenshell.api.context
 import ifcopenshell.api.geometry
 import ifcopenshell.api.owner.settings
+import ifcopenshell.api.pset
 import ifcopenshell.api.root
 import ifcopenshell.api.spatial
 import ifcopenshell.api.unit
@@ -189,13 +190,20 @@ def _stud_wall() -> FrameSpec:
     return FrameSpec("stud_wall", length, height, tuple(members), _stakes(length, height))
 
 
+#: The AprilTag 36h11 id printed on each sample stake (the stakes CSV's marker column and
+#: the annotations' FV_Stake.Marker). S5, on the floor in front of the frame, stays a plain
+#: stake: a tag's plate there would hide the bottom rail from the camera.
+STAKE_MARKERS = {"S1": 1, "S2": 2, "S3": 3, "S4": 4}
+
+
 def _stakes(width: float, height: float) -> tuple[tuple[str, tuple[float, float, float]], ...]:
     """Five stakes around the frame, frame frame: two on the floor beside it, one on the floor
-    in front, one high left toward the camera, one high right behind the face."""
+    in front, one left toward the camera, one high right behind the face. (S3 stays below the
+    frame's top: higher, a camera 1.5 m away sees its tag cut by the image's top edge.)"""
     return (
         ("S1", (-0.30, 0.0, 0.0)),
         ("S2", (width + 0.30, 0.0, 0.0)),
-        ("S3", (-0.25, -0.40, height + 0.20)),
+        ("S3", (-0.30, -0.40, height - 0.10)),
         ("S4", (width + 0.25, 0.30, height + 0.30)),
         ("S5", (width / 2, -0.60, 0.0)),
     )
@@ -334,6 +342,7 @@ class _Writer:
         for product, matrix, parent in self.placements:
             relative_to = parent.ObjectPlacement if parent is not None else None
             product.ObjectPlacement = self.local_placement(matrix, relative_to)
+        self._stake_markers(stakes)
         self._freeze()
         return f
 
@@ -419,6 +428,17 @@ class _Writer:
             annotations.append(stake)
         return annotations
 
+    def _stake_markers(self, stakes) -> None:
+        """Each tagged stake's ``FV_Stake.Marker``; made last, so that the entities before
+        keep their numbers (tests edit the files by them)."""
+        for stake in stakes:
+            if stake.Name in STAKE_MARKERS:
+                pset = ifcopenshell.api.pset.add_pset(self.file, product=stake, name="FV_Stake")
+                self.keys[pset.id()] = f"stake/{stake.Name}/FV_Stake"
+                ifcopenshell.api.pset.edit_pset(
+                    self.file, pset=pset, properties={"Marker": STAKE_MARKERS[stake.Name]}
+                )
+
     def _freeze(self) -> None:
         """Fixed GlobalIds, header and (IFC2X3) owner history, for byte-identical output."""
         f = self.file
@@ -478,10 +498,12 @@ def stakes_project(frame: FrameSpec) -> list[tuple[str, np.ndarray]]:
 
 
 def stakes_csv(frame: FrameSpec) -> str:
-    """The stakes CSV text (header ``name,x,y,z``, metres, project frame, micrometre precision)."""
-    rows = ["name,x,y,z"]
+    """The stakes CSV text (header ``name,x,y,z,marker``, metres, project frame, micrometre
+    precision; the marker empty for a plain stake)."""
+    rows = ["name,x,y,z,marker"]
     for name, xyz in stakes_project(frame):
-        rows.append(f"{name}," + ",".join(f"{v:.6f}" for v in xyz))
+        marker = STAKE_MARKERS.get(name, "")
+        rows.append(f"{name}," + ",".join(f"{v:.6f}" for v in xyz) + f",{marker}")
     return "\n".join(rows) + "\n"
 
 
@@ -504,9 +526,12 @@ def readme(models=MODELS) -> str:
         )
     lines += [
         "",
-        "Stakes: `<file stem>_stakes.csv` (header `name,x,y,z`, metres, project frame) and the",
-        "same points as `IfcAnnotation` (ObjectType `Stake`, Name = stake name) with a `Point`",
-        "representation at the origin of their placement.",
+        "Stakes: `<file stem>_stakes.csv` (header `name,x,y,z,marker`, metres, project frame) and",
+        "the same points as `IfcAnnotation` (ObjectType `Stake`, Name = stake name) with a `Point`",
+        "representation at the origin of their placement. S1 to S4 carry AprilTag 36h11 markers",
+        "1 to 4 (the CSV's `marker` column; on the annotations the property set `FV_Stake`,",
+        "property `Marker`, IfcInteger), so `fv check` finds them in a capture's infrared; S5, in",
+        "front of the frame, is a plain stake.",
         "",
         "## Layout",
         "",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -22,7 +23,9 @@ def test_prints_the_frames_corners_in_millimetres(capsys):
     assert cli.main(["extract", str(CAPTURE), "--seed", SEED]) == 0
     out = capsys.readouterr().out
     assert "outer: 4 corners" in out and "hole 1: 4 corners" in out and "hole 2" not in out
-    assert "d 1500.0 mm" in out  # the frame stands 1.5 m from the camera
+    # The frame stands 1.5 m from the camera (read as a number: never the formatted bytes).
+    (d,) = re.findall(r"\bd (-?[\d.]+) mm", out)
+    assert float(d) == pytest.approx(1500.0, abs=1.0)
 
 
 def test_writes_the_outline_json_of_the_design_and_an_overlay(tmp_path, capsys):

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from conftest import SAMPLE_MODELS
 
+from fv_bim.georef import stake_markers_from_model
 from fv_bim.model import open_model, placement_matrix
 from fv_samples import make_samples
 
@@ -126,9 +127,12 @@ def test_geometry_fills_the_frame_box_at_the_documented_placement(stem):
 def test_stakes_csv_matches_the_ifc_annotations_and_surrounds_the_frame(stem):
     with open(SAMPLE_MODELS / f"{stem}_stakes.csv", newline="") as stream:
         rows = list(csv.DictReader(stream))
-    assert list(rows[0]) == ["name", "x", "y", "z"]
+    assert list(rows[0]) == ["name", "x", "y", "z", "marker"]
     csv_points = {r["name"]: np.array([float(r[k]) for k in "xyz"]) for r in rows}
     model = open_model(SAMPLE_MODELS / f"{stem}.ifc")
+    # The same AprilTag ids in the CSV's marker column and on the annotations.
+    csv_markers = {r["name"]: int(r["marker"]) for r in rows if r["marker"]}
+    assert stake_markers_from_model(model) == csv_markers and len(csv_markers) >= 3
     stakes = [a for a in model.file.by_type("IfcAnnotation") if a.ObjectType == "Stake"]
     assert sorted(a.Name for a in stakes) == sorted(csv_points) and len(stakes) >= 4
     for stake in stakes:

@@ -2,8 +2,9 @@
 
 Each bundled capture (``sample_models/captures/manifest.json``) is a simulated D455 recording
 of a sample plan's frame as it was built, with a known as-built deviation. The demo checks
-each one as ``fv check`` would (registration with the model's stakes, BIM-guided seeding,
-comparison, write-back), writes the annotated IFC and the JSON and HTML reports into the
+each one as ``fv check`` would with no observations file (registration with the model's
+stakes, found by their AprilTags in the capture's infrared; BIM-guided seeding, comparison,
+write-back), writes the annotated IFC and the JSON and HTML reports into the
 output folder, and prints the result table and, from the capture's truth file, how far the
 measured corners are from where the frame really was built.
 """
@@ -11,6 +12,7 @@ measured corners are from where the frame really was built.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from fv_vision.errors import FvError
@@ -27,7 +29,9 @@ def add_parser(subparsers) -> None:
         "demo",
         help=HELP,
         description="Check each bundled sample capture against its plan, as fv check does, and "
-        "print the results beside the truth; the IFCs and reports go to the output folder.",
+        "print the results beside the truth; the IFCs and reports go to the output folder. "
+        "Exit status: 0 when every sample reads the verdict it was built to show (a FAIL "
+        "sample failing is a success), 1 when one reads another, 2 on bad input.",
     )
     add_out_option(
         parser,
@@ -65,7 +69,6 @@ def run(args: argparse.Namespace) -> int:
         model, result = check_files(
             models / entry["model"],
             samples / entry["capture"],
-            obs_path=samples / entry["observations"],
             elements=[entry["element"]],
             tolerance=tolerance,
         )
@@ -81,13 +84,13 @@ def run(args: argparse.Namespace) -> int:
         error = _error_against_truth(result.elements[0], truth)
         print(f"measured corners vs the frame as really built: Hausdorff {1000 * error:.1f} mm\n")
         check = result.elements[0]
-        rows.append((name, check.deviation, error))
+        rows.append((name, check.deviation, error, entry.get("verdict")))
     print(
         f"{'capture':<26} {'verdict':>12} {'Hausdorff to plan':>18} {'±95%':>8} "
         f"{'measurement error':>18}"
     )
     words = {"PASS": "pass", "FAIL": "FAIL", "INCONCLUSIVE": "inconclusive"}
-    for name, deviation, error in rows:
+    for name, deviation, error, _ in rows:
         verdict = words.get(deviation.verdict, "unseen")
         band = f"{1000 * deviation.uncertainty:5.1f} mm" if deviation.uncertainty >= 0 else "—"
         print(
@@ -95,7 +98,10 @@ def run(args: argparse.Namespace) -> int:
             f"{1000 * error:15.1f} mm"
         )
     print(f"\nannotated IFCs and reports (open the .html files): {out.resolve()}")
-    return 0
+    wrong = [(n, d.verdict, e) for n, d, _, e in rows if e is not None and d.verdict != e]
+    for name, got, expected in wrong:
+        print(f"{name}: reads {got}, but the sample is built to show {expected}", file=sys.stderr)
+    return 1 if wrong else 0
 
 
 def _error_against_truth(check, truth: dict) -> float:

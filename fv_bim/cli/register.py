@@ -37,9 +37,10 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument(
         "--obs",
-        required=True,
         metavar="O.csv",
-        help="observations: name,u,v (pixels) or name,x,y,z (metres, camera frame)",
+        help="observations: name,u,v (pixels) or name,x,y,z (metres, camera frame); default: "
+        "find the stakes' AprilTag markers (the stakes CSV's marker column, or the model's "
+        "FV_Stake.Marker) in the capture",
     )
     parser.add_argument("--json", metavar="OUT", help="write the transform JSON here")
     parser.add_argument(

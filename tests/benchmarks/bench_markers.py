@@ -19,7 +19,10 @@ centres as their quads' diagonals cross.
 
 Speed, apart: one 848 x 480 view of five tags 1.2 to 2.3 m away, the median of ``--repeats``
 calls of ``find_markers`` plus ``marker_point`` for every tag found, and of the peer
-``detectMarkers`` alone on the same image, timed in turns.
+``detectMarkers`` alone on the same image, timed in turns; and what ``fv observe`` does once
+the capture is loaded, on a 30-frame capture of the same view with 3 infrared frames:
+``fv_bim.find_stakes.find_stakes`` (the infrared's mean, the tags) and ``marker_points`` (their
+points, from the depth filtered round each tag).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ import cv2
 import numpy as np
 from timing import median_ms
 
+from fv_bim.find_stakes import find_stakes, marker_points
 from fv_vision import sim
 from fv_vision.filters import filter_capture
 from fv_vision.markers import find_markers, marker_point
@@ -54,6 +58,8 @@ TAGS = 4
 FRAMES = 10
 # Where in the image each tag's centre may fall: the middle of each quarter, +-30 % of it.
 QUARTERS = ((0.25, 0.27), (0.75, 0.27), (0.25, 0.73), (0.75, 0.73))
+# Pixels a cell from which every tag must be found (issue 10: >= 99 %).
+LARGE_CELL_PX = 3.5
 
 
 def _peer(method: int) -> cv2.aruco.ArucoDetector:
@@ -119,6 +125,13 @@ def score_view(scene, image, depth, sums: dict) -> None:
     sums["wrong"] += sum(m.id not in truth for m in found)
     right = [m for m in found if m.id in truth]
     sums["found"] += len(right)
+    # The issue's bar: tags seen at 3.5 px a cell or more (their sides' mean length / 8).
+    ids = {m.id for m in right}
+    for k, marker in enumerate(scene.markers):
+        sides = np.linalg.norm(np.diff(scene.tag_pixels[k][[0, 1, 2, 3, 0]], axis=0), axis=1)
+        if sides.mean() / sim.TAG_CELLS >= LARGE_CELL_PX:
+            sums["large"] += 1
+            sums["large_found"] += marker in ids
     for marker, (point, sigma) in zip(right, points, strict=True):
         k = truth[marker.id]
         sums["centre"].append(float(np.hypot(*(marker.centre - scene.target_pixels[k]))))
@@ -164,6 +177,8 @@ def summary(distances, tilts, emitter: bool, views: int, sums: dict) -> dict:
         "tags": sums["tags"],
         "found": sums["found"],
         "found_rate": sums["found"] / sums["tags"],
+        "tags_3_5px": sums["large"],
+        "found_rate_3_5px": sums["large_found"] / sums["large"] if sums["large"] else None,
         "wrong_ids": sums["wrong"],
         "cell_px": [min(sums["cell_px"]), max(sums["cell_px"])] if sums["cell_px"] else None,
         "centre_rms_px": centre_rms,
@@ -189,8 +204,8 @@ def run(views: int) -> list[dict]:
         keys = ("centre", "sigma", "bias", "cell_px", "point", "point_along", "point_sigma",
                 "ours_ms", "peer_ms", "subpix_centre", "subpix_bias", "apriltag_centre",
                 "apriltag_bias")  # fmt: skip
-        sums = {emitter: {k: [] for k in keys} | {"tags": 0, "found": 0, "wrong": 0}
-                for emitter in (False, True)}  # fmt: skip
+        counts = {"tags": 0, "found": 0, "wrong": 0, "large": 0, "large_found": 0}
+        sums = {emitter: {k: [] for k in keys} | dict(counts) for emitter in (False, True)}
         rng = np.random.default_rng(index)
         for trial in range(views):
             scene, lit = view(rng, distances, tilts, seed=1000 * index + trial)
@@ -214,14 +229,32 @@ def speed(repeats: int) -> dict:
     def ours():
         return [marker_point(depth, CAMERA, m) for m in find_markers(image)]
 
+    # What fv observe does once the capture is loaded (30 depth frames, 3 infrared): the
+    # infrared's mean, the tags, and their points from the depth filtered round each tag.
+    observed = sim.simulate_scene(
+        [], targets=targets, markers=[3, 70, 150, 311, 586], frames=30, intrinsics=CAMERA,
+        wall_distance=3.3, ir_frames=3, seed=7,
+    )  # fmt: skip
+    stakes = {f"S{k}": tag for k, tag in enumerate(observed.markers)}
+
+    def observe():
+        return marker_points(observed.capture, find_stakes(observed.capture, stakes))
+
     found = len(ours())
-    ours_ms, peer_ms = [], []
+    ours_ms, peer_ms, observe_ms = [], [], []
     for _ in range(repeats):
         ours_ms.append(median_ms(ours, 1))
         peer_ms.append(median_ms(lambda: PEERS["none"].detectMarkers(image), 1))
+        observe_ms.append(median_ms(observe, 1))
     ours_ms, peer_ms = statistics.median(ours_ms), statistics.median(peer_ms)
+    observe_ms = statistics.median(observe_ms)
     return {"tags": len(targets), "found": found, "repeats": repeats, "ours_ms": ours_ms,
-            "peer_ms": peer_ms, "ratio": ours_ms / peer_ms}  # fmt: skip
+            "peer_ms": peer_ms, "ratio": ours_ms / peer_ms, "observe_ms": observe_ms,
+            "observe_ratio": observe_ms / peer_ms, "observe_points": len(observe())}  # fmt: skip
+
+
+def _share(value) -> str:
+    return "—" if value is None else f"{100 * value:.1f} %"
 
 
 def _number(value, digits: int) -> str:
@@ -230,11 +263,12 @@ def _number(value, digits: int) -> str:
 
 def table(rows: list[dict]) -> str:
     head = (
-        "| distance m | tilt ° | emitter | px a cell | found | centre RMS / p95 px | "
+        "| distance m | tilt ° | emitter | px a cell | found | found at ≥ 3.5 px a cell | "
+        "centre RMS / p95 px | "
         "OpenCV subpix / AprilTag RMS px | corner offset px (ours; OpenCV AprilTag) | "
         "σ ratio | point RMS / p95 mm | point σ ratio | ours ms | peer ms | ratio |"
     )
-    lines = [head, "|" + "---|" * 14]
+    lines = [head, "|" + "---|" * 15]
     for r in rows:
         cell = r["cell_px"] or [0, 0]
         lines.append(
@@ -242,6 +276,7 @@ def table(rows: list[dict]) -> str:
             f"| {r['tilt_deg'][0]:.0f}–{r['tilt_deg'][1]:.0f} "
             f"| {'on' if r['emitter'] else 'off'} | {cell[0]:.1f}–{cell[1]:.1f} "
             f"| {r['found']}/{r['tags']} "
+            f"| {_share(r['found_rate_3_5px'])} of {r['tags_3_5px']} "
             f"| {_number(r['centre_rms_px'], 3)} / {_number(r['centre_p95_px'], 3)} "
             f"| {_number(r['opencv_subpix_centre_rms_px'], 2)} / "
             f"{_number(r['opencv_apriltag_centre_rms_px'], 2)} "
@@ -269,6 +304,11 @@ def main() -> None:
         f"\nspeed, 848x480, {timed['found']} of {timed['tags']} tags: find_markers + marker_point "
         f"{timed['ours_ms']:.1f} ms, detectMarkers alone {timed['peer_ms']:.1f} ms "
         f"({timed['ratio']:.1f}x)"
+    )
+    print(
+        f"fv observe after loading (30 depth frames, 3 infrared; {timed['observe_points']} tags "
+        f"with their points): {timed['observe_ms']:.1f} ms ({timed['observe_ratio']:.1f}x the "
+        "peer's detection alone)"
     )
     machine = {"machine": platform.machine(), "python": platform.python_version(), "cores": 2}
     settings = {"camera": "D455 848x480", "tag_size_m": sim.TAG_SIZE, "tags_per_view": TAGS,
