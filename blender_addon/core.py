@@ -77,6 +77,9 @@ __all__ = [
     "clear_scene",
     "write_deviation",
     "save_ifc",
+    "export_bcf",
+    "export_as_built_targets",
+    "export_cloud",
     "show_dread_points",
     "show_targets",
     "export_points",
@@ -378,6 +381,110 @@ def save_ifc(session: Session, plan: Plan, path: str | os.PathLike, *, inputs: t
             "IFC As a new file."
         )
     return session.save_ifc(path, inputs=(*inputs, *([project] if project else [])))
+
+
+def export_bcf(
+    session: Session,
+    plan: Plan,
+    path: str | os.PathLike,
+    *,
+    version: str = "2.1",
+    inputs: tuple = (),
+) -> list:
+    """The last check's BCF topics at ``path``, as ``fv check --bcf`` writes them
+    (:func:`fv_bim.bcf_export.write_bcf`), referring to the plan's file; never over the plan's
+    own file nor one of ``inputs``. Returns the topics written."""
+    from fv_bim.bcf_export import write_bcf
+
+    session.need("run")
+    project = plan.get_path()
+    return write_bcf(
+        session.run,
+        path,
+        model=session.model,
+        intrinsics=session.capture.intrinsics if session.capture is not None else None,
+        version=version,
+        ifc_name=Path(project).name if project else None,
+        inputs=(*inputs, *([project] if project else [])),
+    )
+
+
+def export_as_built_targets(
+    session: Session,
+    plan: Plan,
+    path: str | os.PathLike,
+    *,
+    frame: str = "project",
+    robot_base: str | os.PathLike | None = None,
+    inputs: tuple = (),
+):
+    """The last check's as-built robot targets (:func:`fv_bim.targets.as_built_targets`) as
+    the targets JSON ``fv check --targets`` writes, at ``path``, atomically; never over the
+    plan's own file, the robot base file nor one of ``inputs``. Returns the ``Targets``.
+
+    ``frame``: "project", "camera" (the check's registration) or "robot" (through
+    ``robot_base``, a JSON file with the robot base -> project 4x4, a plain list or
+    ``{"matrix": ...}``, as ``fv check --robot-base`` reads it).
+    """
+    from fv_bim.register import read_transform
+    from fv_bim.targets import as_built_targets, targets_json
+    from fv_vision.errors import FvError
+    from fv_vision.output import check_output_path, write_json
+
+    session.need("run")
+    if frame == "robot" and not robot_base:
+        raise FvError("the robot frame needs the robot base file (robot base -> project 4x4).")
+    project = plan.get_path()
+    guarded = (*inputs, *([project] if project else []), *([robot_base] if robot_base else []))
+    check_output_path(path, inputs=guarded)  # before reading the base, not after
+    run = session.run
+    base = read_transform(robot_base).matrix if frame == "robot" else None
+    transform = {"project": None, "camera": run.registration.matrix}.get(frame, base)
+    aims = as_built_targets(run, transform=transform, frame=frame)
+    write_json(path, targets_json(aims, file=run.model_path), inputs=guarded)
+    return aims
+
+
+def export_cloud(
+    session: Session,
+    plan: Plan,
+    path: str | os.PathLike,
+    *,
+    regions: bool = False,
+    inputs: tuple = (),
+):
+    """The registered capture as a point cloud in project coordinates (metres) at ``path``:
+    .las, .laz or .ply by its suffix, as ``fv export-cloud`` writes it
+    (:func:`fv_vision.cloud.capture_cloud` on the session's filtered depth,
+    :func:`fv_vision.cloud_write.write_cloud`), atomically; never over the plan's own file nor
+    one of ``inputs``. With ``regions`` only the pixels of the planes the last check grew
+    (each checked element's ``region``). Returns the ``PointCloud`` written."""
+    from fv_vision.cloud import capture_cloud
+    from fv_vision.cloud_write import check_cloud_path, write_cloud
+
+    session.need("registration")
+    project = plan.get_path()
+    guarded = (*inputs, *([project] if project else []))
+    check_cloud_path(path, inputs=guarded)  # before the work, not after it
+    mask = _measured_regions(session) if regions else None
+    cloud = capture_cloud(
+        session.capture, depth=session.depth, transform=session.registration.matrix, mask=mask
+    )
+    write_cloud(cloud, path, inputs=guarded)
+    return cloud
+
+
+def _measured_regions(session: Session) -> np.ndarray:
+    """(H, W) bool: the union of the last check's grown regions; refused when it has none."""
+    from fv_vision.errors import FvError
+
+    session.need("run")
+    masks = [c.region for c in session.run.all_checks if c.region is not None]
+    if not masks:
+        raise FvError(
+            "the last check measured no region (nothing was seen); export the whole capture."
+        )
+    return np.logical_or.reduce(masks)
 
 
 def show_dread_points(session: Session, scene: Scene, elements: Sequence[str]) -> list[PointRow]:

@@ -13,7 +13,7 @@ it is now (``core.follow_plan``).
 from __future__ import annotations
 
 import bpy
-from bpy.props import StringProperty
+from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from . import core, tool
@@ -299,6 +299,135 @@ class FV_OT_save_ifc(bpy.types.Operator, ExportHelper):
         return _attempt(self, action)
 
 
+class FV_OT_export_bcf(bpy.types.Operator, ExportHelper):
+    """Export a BCF topic for each element beyond the tolerance or inconclusive, with the
+    capture camera's viewpoint and a snapshot, as fv check --bcf does"""
+
+    bl_idname = "fv.export_bcf"
+    bl_label = "Export BCF…"
+    filename_ext = ".bcf"
+    filter_glob: StringProperty(default="*.bcf;*.bcfzip", options={"HIDDEN"})
+    version: EnumProperty(
+        name="BCF Version",
+        items=(
+            ("2.1", "BCF 2.1", "Read by Solibri, BIMcollab and Bonsai"),
+            ("3.0", "BCF 3.0", "The newer version; Solibri does not read it"),
+        ),
+        default="2.1",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return _why_not(cls, None if _session(context).run is not None else "Run Check first.")
+
+    def execute(self, context):
+        props = _props(context)
+
+        def action():
+            paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
+            sess, plan = _follow(context)
+            topics = core.export_bcf(
+                sess,
+                plan,
+                self.filepath,
+                version=self.version,
+                inputs=tuple(_path(p) for p in paths if p),
+            )
+            count = f"{len(topics)} BCF {self.version} topic" + ("" if len(topics) == 1 else "s")
+            return f"wrote {count} to {self.filepath}."
+
+        return _attempt(self, action)
+
+
+class FV_OT_export_as_built_targets(bpy.types.Operator, ExportHelper):
+    """Export robot targets on each checked member's as-built face (its measured outline and
+    plane), as fv check --targets does: JSON, metres, in the project, camera or robot frame"""
+
+    bl_idname = "fv.export_as_built_targets"
+    bl_label = "Export As-Built Targets…"
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+    frame: EnumProperty(
+        name="Frame",
+        items=(
+            ("project", "Project", "the IFC project's coordinates"),
+            ("camera", "Camera", "the depth camera's frame (the check's registration)"),
+            ("robot", "Robot", "the robot base's frame, through the robot base file"),
+        ),
+        default="project",
+    )
+    robot_base: StringProperty(
+        name="Robot Base",
+        subtype="FILE_PATH",
+        description="for the robot frame: a JSON file with the robot base -> project 4x4 (a "
+        'plain list or {"matrix": ...}), as fv check --robot-base reads it',
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return _why_not(cls, None if _session(context).run is not None else "Run Check first.")
+
+    def execute(self, context):
+        props = _props(context)
+
+        def action():
+            paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
+            sess, plan = _follow(context)
+            aims = core.export_as_built_targets(
+                sess,
+                plan,
+                self.filepath,
+                frame=self.frame,
+                robot_base=_path(self.robot_base) or None,
+                inputs=tuple(_path(p) for p in paths if p),
+            )
+            measured = sum(p.source == "measured" for p in aims.points)
+            return (
+                f"wrote {len(aims.points)} targets ({measured} on the as-built faces), "
+                f"{self.frame} frame, to {self.filepath}."
+            )
+
+        return _attempt(self, action)
+
+
+class FV_OT_export_cloud(bpy.types.Operator, ExportHelper):
+    """Export the registered capture as a point cloud in project coordinates (metres), as
+    fv export-cloud does: the file's suffix picks LAS, LAZ or PLY"""
+
+    bl_idname = "fv.export_cloud"
+    bl_label = "Export Cloud…"
+    filename_ext = ".las"
+    check_extension = None  # the suffix the user types picks the format, as fv export-cloud
+    filter_glob: StringProperty(default="*.las;*.laz;*.ply", options={"HIDDEN"})
+    regions: BoolProperty(
+        name="Checked Regions Only",
+        description="only the pixels of the planes the last check measured, not the whole capture",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        registered = _session(context).registration is not None
+        return _why_not(cls, None if registered else "Register the capture first.")
+
+    def execute(self, context):
+        props = _props(context)
+
+        def action():
+            paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
+            sess, plan = _follow(context)
+            cloud = core.export_cloud(
+                sess,
+                plan,
+                self.filepath,
+                regions=self.regions,
+                inputs=tuple(_path(p) for p in paths if p),
+            )
+            kept = " in the checked regions" if self.regions else ""
+            return f"wrote {len(cloud)} points{kept}, project frame, metres, to {self.filepath}."
+
+        return _attempt(self, action)
+
+
 class FV_OT_show_points(bpy.types.Operator):
     """Show the selected elements' planned D-READ points (project coordinates)"""
 
@@ -424,6 +553,9 @@ classes = (
     FV_OT_check,
     FV_OT_write_deviation,
     FV_OT_save_ifc,
+    FV_OT_export_bcf,
+    FV_OT_export_as_built_targets,
+    FV_OT_export_cloud,
     FV_OT_show_points,
     FV_OT_show_targets,
     FV_OT_export_points,

@@ -107,6 +107,7 @@ def _registration(layout, props):
         box.template_list(
             "FV_UL_residuals", "", props, "residuals", props, "residual_index", rows=3
         )
+        box.operator("fv.export_cloud", text="Export Cloud", icon=CLOUD_ICON)
 
 
 def _check(layout, props):
@@ -128,6 +129,9 @@ def _check(layout, props):
     row = box.row(align=True)
     row.operator("fv.write_deviation", icon="EXPORT")
     row.operator("fv.save_ifc", icon="FILE_TICK")
+    row = box.row(align=True)
+    row.operator("fv.export_bcf", text="Export BCF", icon="URL")
+    row.operator("fv.export_as_built_targets", text="Export Targets", icon="PIVOT_CURSOR")
     if props.annotated:
         box.label(text="FV_AsBuiltDeviation written (not saved yet)", icon="INFO")
     legend = box.column(align=True)

@@ -39,13 +39,14 @@ from shapely.ops import polylabel
 
 from fv_vision.camera import NoiseModel
 from fv_vision.capture import Capture
-from fv_vision.errors import ElementError, FvError, FvWarning, StakeError
+from fv_vision.errors import ElementError, FvError, FvWarning
 from fv_vision.extract import Extraction, extract_frame
 from fv_vision.filters import filter_capture
 from fv_vision.noise import noise_model
 from fv_vision.outline import edge_noise_px
 from fv_vision.plane import PlaneRegion, grow_plane
 
+from .axes import face_axes
 from .deviation import measure_deviation
 from .faces import FacePolygon, faces_by_member, frame_members, member_face, visible_face
 from .guided import GuidedFace, band_width, element_reason, measure_face
@@ -62,6 +63,7 @@ from .match import (
 from .model import Model, whole_of
 from .results import CheckRun, ElementCheck, Registration, flatten_checks
 from .uncertainty import corner_covariances, deviation_uncertainty
+from .writeback import capture_source
 
 __all__ = [
     "check_capture",
@@ -147,6 +149,7 @@ def check_capture(
         tolerance=tolerance,
         checked_at=checked_at,
         noise=noise,
+        intrinsics=capture.intrinsics,
     )
 
 
@@ -168,9 +171,10 @@ def check_files(
     Stakes come from ``stakes_path`` (a stakes CSV, ``stakes_crs`` "project" or "map") or,
     without it, from the model's ``IfcAnnotation`` stakes. They are observed as ``obs_path``
     says (an observations CSV) or, without one, found by their markers (the stakes CSV's
-    marker column) in the capture's infrared or colour image (:mod:`fv_bim.find_stakes`). ``sensor`` names the camera's
-    noise model (``--sensor``). Nothing is written; returns the model (to write the
-    deviations into) and the run.
+    marker column, or the stake annotations' ``FV_Stake.Marker``) in the capture's infrared or
+    colour image (:mod:`fv_bim.find_stakes`). ``sensor`` names the camera's noise model
+    (``--sensor``). Nothing is written; returns the model (to write the deviations into) and
+    the run.
     """
     from fv_vision.capture import load_capture
 
@@ -179,23 +183,21 @@ def check_files(
 
     tolerance = check_tolerance(tolerance)
     model = open_model(model_path)
+    for global_id in elements:  # a mistyped GlobalId is told before the slow steps
+        model.by_guid(global_id)
     capture = load_capture(capture_path)
     model_of_noise, why = noise_model(capture, sensor=sensor)
     depth = filter_capture(capture, sensor=model_of_noise)
-    if obs_path is None:
-        registration = _register_by_markers(
-            model, capture, depth, model_of_noise, stakes_path, stakes_crs, similarity
-        )
-    else:
-        registration = register_capture(
-            model,
-            capture,
-            depth=depth,
-            obs_path=obs_path,
-            stakes_path=stakes_path,
-            stakes_crs=stakes_crs,
-            similarity=similarity,
-        )
+    registration = register_capture(
+        model,
+        capture,
+        depth=depth,
+        obs_path=obs_path,
+        stakes_path=stakes_path,
+        stakes_crs=stakes_crs,
+        similarity=similarity,
+        sensor=model_of_noise,
+    )
     run = check_capture(
         model,
         capture,
@@ -209,43 +211,36 @@ def check_files(
     return model, dataclasses.replace(run, noise=why)
 
 
-def _register_by_markers(model, capture, depth, sensor, stakes_path, stakes_crs, similarity):
-    """The registration from the stakes' markers found in the capture (no observations
-    file): each found tag's centre and its sigma, weighed with the depth there."""
-    from .find_stakes import find_stakes
-    from .register import register
-    from .stakes import read_stake_markers, read_stakes, sightings
-
-    if stakes_path is None:
-        raise StakeError(
-            "no observations: give --obs O.csv, or a stakes CSV (--stakes) whose marker column "
-            "names each stake's AprilTag, to find them in the capture."
-        )
-    found = find_stakes(capture, read_stake_markers(stakes_path))
-    seen = sightings(
-        found.observations,
-        depth,
-        capture.intrinsics,
-        sensor=sensor,
-        frames=capture.frames,
-        sigma_px=found.sigma_px,
-    )
-    surveyed = read_stakes(stakes_path, crs=stakes_crs, model=model)
-    return register(seen, surveyed, intrinsics=capture.intrinsics, similarity=similarity)
-
-
 def write_outputs(
-    model: Model, run: CheckRun, *, out, report=None, html=None, inputs: tuple = ()
+    model: Model,
+    run: CheckRun,
+    *,
+    out,
+    report=None,
+    html=None,
+    bcf=None,
+    bcf_version: str = "2.1",
+    targets=None,
+    targets_frame: str = "project",
+    robot_base: np.ndarray | None = None,
+    inputs: tuple = (),
 ) -> None:
-    """Write the annotated IFC and, when asked, the JSON and HTML reports: all of them or,
-    when one fails, none (an earlier run's files stay as they were)."""
-    from fv_vision.output import all_or_nothing
+    """Write the annotated IFC and, when asked, the JSON and HTML reports and the BCF topics
+    (:func:`fv_bim.bcf_export.write_bcf`, referring to the annotated IFC): all of them or,
+    when one fails, none (an earlier run's files stay as they were). ``targets``: where to
+    write the as-built targets JSON (:func:`fv_bim.targets.as_built_targets`) in
+    ``targets_frame``, "project", "camera" (this run's registration) or "robot" (through
+    ``robot_base``, (4, 4) robot base -> project)."""
+    from fv_vision.output import all_or_nothing, write_json, write_text
 
+    from .bcf_export import write_bcf
     from .report import write_report_html, write_report_json
+    from .targets import targets_csv, targets_json
     from .writeback import check_ifc_path, write_deviations
 
     check_ifc_path(out, inputs=(model.path, *inputs))
-    paths = [p for p in (out, report, html) if p]
+    aims = _as_built_targets(run, targets_frame, robot_base) if targets else None
+    paths = [p for p in (out, report, html, bcf, targets) if p]
     with all_or_nothing(paths, inputs=inputs) as temps:
         written = iter(temps)
         write_deviations(model, run.elements, next(written), inputs=inputs)
@@ -253,6 +248,27 @@ def write_outputs(
             write_report_json(run, next(written), inputs=inputs)
         if html:
             write_report_html(run, next(written), inputs=inputs)
+        if bcf:
+            write_bcf(
+                run,
+                next(written),
+                model=model,
+                version=bcf_version,
+                ifc_name=Path(out).name,
+                inputs=inputs,
+            )
+        if targets and str(targets).lower().endswith(".csv"):
+            write_text(next(written), targets_csv([aims]), inputs=inputs)
+        elif targets:
+            write_json(next(written), targets_json(aims, file=run.model_path), inputs=inputs)
+
+
+def _as_built_targets(run: CheckRun, frame: str, robot_base):
+    """The run's as-built targets in ``frame`` (the camera's is the run's registration)."""
+    from .targets import as_built_targets
+
+    transform = {"project": None, "camera": run.registration.matrix}.get(frame, robot_base)
+    return as_built_targets(run, transform=transform, frame=frame)
 
 
 class _Context:
@@ -266,6 +282,7 @@ class _Context:
         self.tolerance = tolerance
         self.checked_at = checked_at
         self.sensor = sensor  # the noise model plane growth uses everywhere
+        self.source = capture_source(capture.source)  # hashed once for every element
 
     def check_element(self, global_id: str) -> ElementCheck:
         element = self.model.by_guid(global_id)
@@ -643,18 +660,22 @@ class _Context:
     ) -> ElementCheck:
         """The check of ``entity`` from its matched vertices (``measured[i]`` is the as-built
         ``planned[i]``), measured on the region ``seen_on`` and drawn in ``face``'s frame;
-        ``drawn`` are the other ElementCheck fields (loops, pixels, seed, region, members)."""
+        ``drawn`` are the other ElementCheck fields (loops, pixels, seed, region, members).
+        The offsets along, across and out of the element, and its in-plane rotation, are read
+        in the axes of its planned loops on ``face`` (an assembly's: its whole face's)."""
+        loops = drawn.get("planned_loops") or (face.outer, *face.holes)
         deviation = measure_deviation(
             measured,
             planned,
             tolerance=self.tolerance,
             registration_rms=self.registration.rms,
-            capture_source=_source_name(self.capture),
+            capture_source=self.source,
             checked_at=self.checked_at,
             planned_vertices=planned_vertices,
             coverage=coverage,
             reason=reason,
             uncertainty=self._uncertainty(measured, planned, seen_on),
+            axes=face_axes(loops, normal=face.normal),
         )
         return ElementCheck(
             global_id=entity.GlobalId,
@@ -715,7 +736,3 @@ def _frame_elements(model: Model) -> list:
 def _label(element) -> str:
     name = getattr(element, "Name", None)
     return f"{element.is_a()} {element.GlobalId}" + (f" ({name})" if name else "")
-
-
-def _source_name(capture: Capture) -> str:
-    return Path(capture.source).name if capture.source else "capture"

@@ -57,6 +57,8 @@ __all__ = [
 
 #: The IFC schemas FrameVision reads (``Model.schema``).
 SCHEMAS = ("IFC2X3", "IFC4", "IFC4X3")
+#: Characters in an IFC GlobalId (128 bits in IFC's base 64).
+GLOBAL_ID_LENGTH = 22
 
 #: Most IfcLocalPlacements above one product. Real exports nest a handful (site, building,
 #: storey, assembly, part); a deeper chain is a broken file, and IfcOpenShell's geometry
@@ -98,13 +100,27 @@ class Model:
     _placements: dict = dataclasses.field(default_factory=dict, init=False, repr=False)
 
     def by_guid(self, global_id: str) -> ifcopenshell.entity_instance:
-        """The entity with ``global_id``; :class:`ElementError` if the file has none."""
+        """The entity with ``global_id``; :class:`ElementError` if the file has none, saying
+        how to list them, and to quote one that a shell cut at a ``$`` (an IFC GlobalId has
+        22 characters, ``$`` among them; unquoted, ``2S$hMQb...`` arrives as ``2S``)."""
         try:
             return self.file.by_guid(global_id)
         except RuntimeError:
+            pass
+        listing = f"list the model's GlobalIds with `fv points {self.path}`"
+        if len(global_id) >= GLOBAL_ID_LENGTH:
             raise ElementError(
-                f"{self.path.name}: no element has GlobalId {global_id!r}."
-            ) from None
+                f"{self.path.name}: no element has GlobalId {global_id!r}; {listing}."
+            )
+        starting = [
+            e.GlobalId for e in self.file.by_type("IfcRoot") if e.GlobalId.startswith(global_id)
+        ]
+        like = f" (the model has '{sorted(starting)[0]}')" if global_id and starting else ""
+        raise ElementError(
+            f"{self.path.name}: no element has GlobalId {global_id!r}, which has "
+            f"{len(global_id)} of a GlobalId's {GLOBAL_ID_LENGTH} characters: a shell cuts an "
+            f"unquoted GlobalId at its '$', so put it in single quotes{like}, or {listing}."
+        )
 
 
 def open_model(path: str | os.PathLike) -> Model:

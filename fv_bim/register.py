@@ -180,21 +180,26 @@ def register_capture(
     model,
     capture,
     *,
-    obs_path: str | os.PathLike,
+    obs_path: str | os.PathLike | None = None,
     stakes_path: str | os.PathLike | None = None,
     stakes_crs: str = "project",
     depth: np.ndarray | None = None,
     similarity: bool = False,
     max_rms: float = DEFAULT_MAX_RMS,
     sigma_survey: float = DEFAULT_SIGMA_SURVEY,
+    sensor=None,
 ) -> Registration:
     """Register ``capture`` into the project frame: the surveyed stakes (a stakes CSV, or
     without one ``model``'s stake annotations; ``model`` may be None with a project-frame
     CSV), their observations in the capture — pixels read on the filtered ``depth`` ((H, W)
     float64 metres, NaN = no data; filtered here when None) as sightings with the capture's
-    noise model and frame count (:func:`fv_bim.stakes.sightings`), or camera points as they
-    are — and :func:`register`. The one way ``fv check``, ``fv register`` and the add-on
-    register a capture.
+    noise model (``sensor``; default its device's) and frame count
+    (:func:`fv_bim.stakes.sightings`), or camera points as they are — and :func:`register`.
+    Without ``obs_path`` the stakes are found by their AprilTags (the stakes CSV's marker
+    column, or the stake annotations' ``FV_Stake.Marker``) in the capture's infrared or
+    colour image, each tag's centre weighed with its own sigma and the depth of the plane
+    over it (:mod:`fv_bim.find_stakes`). The one way ``fv check``, ``fv register`` and the
+    add-on register a capture.
     """
     from fv_vision.camera import sensor_for_device
     from fv_vision.filters import filter_capture
@@ -206,23 +211,24 @@ def register_capture(
         raise StakeError(
             "no stakes: give a stakes CSV, or a model whose IfcAnnotations carry the stakes."
         )
+    sensor = sensor or sensor_for_device(capture.device)
     if depth is None:
-        depth = filter_capture(capture)
+        depth = filter_capture(capture, sensor=sensor)
     if stakes_path:
         surveyed = read_stakes(stakes_path, crs=stakes_crs, model=model)
     else:
         surveyed = stakes_from_model(model)
-    observations = read_observations(obs_path)
-    if observations.kind == "pixel":
-        observed = sightings(
-            observations,
-            depth,
-            capture.intrinsics,
-            sensor=sensor_for_device(capture.device),
-            frames=capture.frames,
-        )
+    if obs_path is None:
+        observed = _marker_sightings(model, capture, depth, sensor, stakes_path)
     else:
-        observed = observe(observations, None)
+        observations = read_observations(obs_path)
+        _refuse_stakes_as_observations(obs_path, stakes_path, observations, surveyed)
+        if observations.kind == "pixel":
+            observed = sightings(
+                observations, depth, capture.intrinsics, sensor=sensor, frames=capture.frames
+            )
+        else:
+            observed = observe(observations, None)
     return register(
         observed,
         surveyed,
@@ -231,6 +237,56 @@ def register_capture(
         similarity=similarity,
         max_rms=max_rms,
     )
+
+
+def _marker_sightings(model, capture, depth, sensor, stakes_path) -> dict:
+    """The stakes found by their markers in the capture, as sightings: each tag's centre with
+    its sigma, and the depth of the plane over the tag with its own (a tag whose depth fits
+    no plane keeps the depth read round its pixel, with a warning)."""
+    from .find_stakes import find_stakes, marker_points, sighting_depths
+    from .georef import stake_markers_from_model
+    from .stakes import read_stake_markers, sightings
+
+    if stakes_path is None:
+        markers, where = stake_markers_from_model(model), f"{model.path.name}'s stake annotations"
+    else:
+        markers, where = read_stake_markers(stakes_path), f"{stakes_path}"
+    if not markers:
+        raise StakeError(
+            f"no observations and no stake markers: {where} name no AprilTag (the stakes CSV's "
+            "marker column, or a stake annotation's FV_Stake.Marker); give an observations CSV "
+            "(--obs O.csv), or the tags' ids, to find the stakes in the capture."
+        )
+    found = find_stakes(capture, markers)
+    return sightings(
+        found.observations,
+        depth,
+        capture.intrinsics,
+        sensor=sensor,
+        frames=capture.frames,
+        sigma_px=found.sigma_px,
+        depths=sighting_depths(marker_points(capture, found, sensor=sensor)),
+    )
+
+
+def _refuse_stakes_as_observations(obs_path, stakes_path, observations, surveyed) -> None:
+    """A stakes file given as the observations (a common mix-up: both are name,x,y,z) would
+    register the camera at the project's origin and put every element out of view; say so."""
+    same_file = stakes_path is not None and Path(obs_path).resolve() == Path(stakes_path).resolve()
+    shared = [name for name in observations.values if name in surveyed]
+    same_points = (
+        observations.kind == "camera"
+        and len(shared) >= 2
+        and all(np.allclose(observations.values[n], surveyed[n], atol=1e-6) for n in shared)
+    )
+    if same_file or same_points:
+        what = "is the stakes file" if same_file else "holds the stakes' surveyed coordinates"
+        raise StakeError(
+            f"{obs_path}: given as the observations, it {what} (project frame), not where the "
+            "camera sees the stakes; give the observations CSV (name,u,v pixels or name,x,y,z "
+            "in the camera frame, e.g. from fv observe), or leave --obs out to find the stakes' "
+            "markers."
+        )
 
 
 def _positive(value: float, name: str) -> float:

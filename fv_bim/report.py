@@ -28,11 +28,13 @@ import math
 import os
 from pathlib import Path
 
+import numpy as np
+
 from fv_vision.errors import FvError
 from fv_vision.output import check_output_path, write_json, write_text
 
-from .report_html import render_html
-from .results import VERDICTS, CheckRun
+from .report_html import overall_verdict, render_html
+from .results import STATE_LABELS, VERDICTS, CheckRun
 
 __all__ = ["REPORT_VERSION", "report_json", "format_run", "write_report_json", "write_report_html"]
 
@@ -101,8 +103,10 @@ def _check_finite(entry: dict, label: str) -> None:
 
 
 def format_run(run: CheckRun) -> str:
-    """The result table for a terminal, millimetres, one row per checked element and measured
-    member, and the verdict line."""
+    """The result table for a terminal: one row per checked element and measured member with
+    its GlobalId, millimetres, the offset in the element's own axes (along, across, out of
+    the face) and its turn in the face's plane in degrees, then the verdict line. An assembly
+    whose member fails reads NO, naming the member."""
     tol_mm = 1000 * run.tolerance
     reg = run.registration
     lines = [
@@ -110,22 +114,36 @@ def format_run(run: CheckRun) -> str:
         + (f", rejected {', '.join(reg.rejected)}" if reg.rejected else ""),
         *([f"noise model: {run.noise}"] if run.noise else []),
         "",
-        f"{'element':<44} {'Hausdorff':>9} {'±95%':>5} {'mean':>6} {'RMS':>6} "
-        f"{'offset x, y, z (mm)':>22}  within {tol_mm:g} mm",
+        f"{'element':<34} {'GlobalId':<22} {'Hausdorff':>9} {'±95%':>5} {'mean':>6} "
+        f"{'along, across, normal mm':>27} {'turn°':>6}  within {tol_mm:g} mm",
     ]
     for element in run.elements:
         for check, indent in ((element, ""), *((m, "  ") for m in element.members)):
             d = check.deviation
-            label = f"{indent}{check.ifc_class} {check.name or check.global_id}"[:44]
-            offset = " ".join(_mm(c, 6) for c in d.offset)
+            label = f"{indent}{check.ifc_class} {check.name or check.global_id}"
+            if len(label) > 34:
+                label = label[:33] + "…"
+            local = getattr(d, "offset_local", None)
+            offset = " ".join(_mm(c, 8) for c in (np.full(3, np.nan) if local is None else local))
+            turn = getattr(d, "rotation_in_plane", None)
+            turn_text = (
+                f"{round(math.degrees(turn), 2) + 0.0:+6.2f}" if turn is not None else f"{'-':>6}"
+            )
             verdict = {
                 "NOT_MEASURED": f"not measured ({d.reason or 'too little seen'})",
                 "INCONCLUSIVE": "inconclusive (the tolerance is inside the ±95% band)",
                 "PASS": "yes",
-            }.get(d.verdict, f"NO ({d.state})")
+            }.get(d.verdict, f"NO ({STATE_LABELS[d.state]})")
+            overall, by = overall_verdict(check) if not indent else (d.verdict, ())
+            if by:
+                names = ", ".join(m.name or m.global_id for m in by)
+                verdict = {
+                    "FAIL": f"NO: member {names} beyond",
+                    "INCONCLUSIVE": f"inconclusive: member {names}",
+                }.get(overall, f"not measured: member {names}")
             lines.append(
-                f"{label:<44} {_mm(d.hausdorff, 9)} {_mm(d.uncertainty, 5)} {_mm(d.mean, 6)} "
-                f"{_mm(d.rms, 6)} {offset:>22}  {verdict}"
+                f"{label:<34} {check.global_id:<22} {_mm(d.hausdorff, 9)} {_mm(d.uncertainty, 5)} "
+                f"{_mm(d.mean, 6)} {offset:>27} {turn_text}  {verdict}"
             )
     checks = run.all_checks
     counts = {v: sum(c.deviation.verdict == v for c in checks) for v in VERDICTS}

@@ -1,16 +1,20 @@
 """The HTML report of a check: one self-contained page a BIM coordinator reads at a glance.
 
-Top to bottom: a banner (green PASS or red FAIL, with how many elements are within the
-tolerance), the table of every checked element, then per element two pictures — the depth
-image with the measured outline (white) and the planned outline projected through the
-registration (magenta, dashed), and a plan view of the planned face (grey) and the as-built
+Top to bottom: a banner (green PASS, red FAIL, amber INCONCLUSIVE, with how many elements
+are within the tolerance), the table of every checked element (its GlobalId, the offset in
+its own axes — along, across, out of the face — and its turn in the face's plane, the offset
+in the project's axes), then per element two pictures — the depth image with the measured
+outline (white) and the planned outline projected through the registration (magenta,
+dashed), and an elevation: the planned face (grey, each member named on it) and the as-built
 outline (blue) in the face's own 2-D frame, seen from the camera, at true scale with a scale
-bar, an arrow at each matched vertex from planned to as-built, coloured against the tolerance
-(green ≤ tolerance, amber ≤ 2 × tolerance, red beyond), plus smaller arrows at the
-vertices of members beyond the tolerance — and last the registration's
-residual per stake. Deviation arrows are drawn to the same scale as the frame unless they would
-be too short to see; then they are lengthened by a stated factor (×2, ×5, ×10, …) and get a
-scale bar of their own.
+bar and the project's and the element's axes, an arrow at each matched vertex from planned to
+as-built, green within the tolerance and red beyond it, plus smaller arrows at the vertices
+of members beyond the tolerance — and last the registration's residual per stake. Colours
+follow the verdict: a figure beyond the tolerance is red wherever it is shown, amber is kept
+for INCONCLUSIVE, and an assembly whose member fails reads FAIL, saying which member.
+Deviation arrows are drawn to the same scale as the frame unless they would be too short to
+see; then they are lengthened by a stated factor (×2, ×5, ×10, …) and get a scale bar of
+their own. Labels are placed where they overlap no other label, vertex or arrow.
 
 The page has no external reference: the depth picture is an inline PNG (base64) under inline
 SVG, the styles are inline, nothing is fetched.
@@ -39,15 +43,31 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+import shapely
 
 from fv_vision.overlay import colorize_depth
 
 from .results import CheckRun, ElementCheck, deviation_state
 
-__all__ = ["render_html", "plan_view_svg", "depth_view_svg", "tolerance_color", "COLORS"]
+__all__ = [
+    "render_html",
+    "plan_view_svg",
+    "depth_view_svg",
+    "tolerance_color",
+    "overall_verdict",
+    "COLORS",
+    "VERDICT_COLORS",
+]
 
-#: Colours of a deviation against the tolerance: within, within twice, beyond.
-COLORS = {"within": "#1a7f37", "near": "#d4860b", "beyond": "#c62828"}
+#: Colours of a vertex's deviation against the tolerance: within it, beyond it.
+COLORS = {"within": "#1a7f37", "beyond": "#c62828"}
+#: Colours of the verdicts; amber only for INCONCLUSIVE, so red always means beyond.
+VERDICT_COLORS = {
+    "PASS": COLORS["within"],
+    "FAIL": COLORS["beyond"],
+    "INCONCLUSIVE": "#b26a00",
+    "NOT_MEASURED": "#6b7280",
+}
 _LEVEL = {color: level for level, color in COLORS.items()}
 _PLANNED_FILL = "#d9dde3"
 _PLANNED_LINE = "#4b5563"
@@ -60,8 +80,11 @@ _VISIBLE_ARROW = 0.04
 _SAME_VERTEX = 1e-3
 _EXAGGERATIONS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
 _PLAN_MAX_W = 880
-_PLAN_MAX_H = 440
+_PLAN_MAX_H = 600
 _PLAN_PAD = 40
+#: Average advance of a label character at the page's 12 px label size (Chromium, sans-serif).
+_CHAR_PX = 7.0
+_MEMBER_NAME = "#374151"
 _DEPTH_PX = 440
 
 
@@ -89,26 +112,53 @@ def render_html(run: CheckRun, *, inputs: tuple = ()) -> str:
 
 
 def tolerance_color(distance: float, tolerance: float) -> str:
-    """The colour of a deviation: green ≤ tolerance, amber ≤ 2 × tolerance, red beyond.
+    """The colour of a deviation: green ≤ tolerance, red beyond (however little).
 
     Example:
-        >>> [tolerance_color(d, 0.02) for d in (0.02, 0.03, 0.05)] == list(COLORS.values())
+        >>> [tolerance_color(d, 0.02) for d in (0.02, 0.0201)] == list(COLORS.values())
         True
     """
-    return COLORS[deviation_state(distance, tolerance)]
+    return COLORS["within" if deviation_state(distance, tolerance) == "within" else "beyond"]
+
+
+def overall_verdict(check: ElementCheck) -> tuple[str, tuple[ElementCheck, ...]]:
+    """The verdict of an element with its members' (FAIL before INCONCLUSIVE before
+    NOT_MEASURED before PASS), and the members that make it worse than its own figures.
+
+    Example: a frame whose own corners pass and one of whose members fails fails.
+
+        >>> import datetime, numpy as np
+        >>> from fv_bim.results import Deviation
+        >>> when = datetime.datetime(2026, 12, 13, tzinfo=datetime.timezone.utc)
+        >>> dev = lambda h: Deviation(h, h, h, np.zeros(3), 0.02, 0.001, 4, "s", "m", when)
+        >>> stud = ElementCheck("b" * 22, "IfcMember", "stud 2", dev(0.03), np.zeros((4, 3)),
+        ...                     np.zeros((4, 3)))
+        >>> frame = ElementCheck("a" * 22, "IfcElementAssembly", "frame", dev(0.01),
+        ...                      np.zeros((4, 3)), np.zeros((4, 3)), members=(stud,))
+        >>> verdict, by = overall_verdict(frame)
+        >>> verdict, [m.name for m in by]
+        ('FAIL', ['stud 2'])
+    """
+    order = ("FAIL", "INCONCLUSIVE", "NOT_MEASURED", "PASS")
+    own = check.deviation.verdict
+    worst = min((own, *(m.deviation.verdict for m in check.members)), key=order.index)
+    if worst == own:
+        return own, ()
+    return worst, tuple(m for m in check.members if m.deviation.verdict == worst)
 
 
 def plan_view_svg(check: ElementCheck, *, tolerance: float) -> str:
-    """Inline SVG: the planned face and the as-built outline with the deviation at each vertex.
+    """Inline SVG: the elevation of the planned face and the as-built outline, seen from the
+    camera, with the deviation at each vertex, each member named and the axes drawn.
 
     The 2-D frame is the check's planned-face frame (``face_origin``, ``face_axes``: x
-    horizontal, y up, seen from the camera). Distances are full 3-D distances; arrows show
-    their in-plane part. Returns "" when the check has no face frame or fewer than three
-    planned points.
+    horizontal, y up, seen from the side the face's normal points to, the camera's).
+    Distances are full 3-D distances; arrows show their in-plane part. Returns "" when the
+    check has no face frame or fewer than three planned points.
     """
     if check.face_axes is None or len(check.planned) < 3:
         return ""
-    origin, axes = check.face_origin, check.face_axes
+    origin, axes = check.face_origin, np.asarray(check.face_axes, np.float64)[:2]
     flat = lambda points: (np.asarray(points, np.float64).reshape(-1, 3) - origin) @ axes.T  # noqa: E731
     planned_loops = [flat(loop) for loop in check.planned_loops]
     measured_loops = [flat(loop) for loop in check.measured_loops]
@@ -126,14 +176,10 @@ def plan_view_svg(check: ElementCheck, *, tolerance: float) -> str:
     )
     lo, hi = lo - _PLAN_PAD / scale, hi + _PLAN_PAD / scale
     width, height = (hi - lo) * scale
-    bar_room = 46.0
     to_svg = lambda xy: np.column_stack([(xy[:, 0] - lo[0]) * scale, (hi[1] - xy[:, 1]) * scale])  # noqa: E731
 
-    shifts = [measured - planned] + [
-        flat(m.measured) - flat(m.planned)
-        for m in check.members
-        if not m.deviation.within_tolerance
-    ]
+    failing = [m for m in check.members if not m.deviation.within_tolerance and len(m.planned)]
+    shifts = [measured - planned] + [flat(m.measured) - flat(m.planned) for m in failing]
     longest = max((float(np.linalg.norm(s, axis=1).max()) for s in shifts if len(s)), default=0.0)
     factor = _exaggeration(longest, span)
     parts = []
@@ -143,47 +189,38 @@ def plan_view_svg(check: ElementCheck, *, tolerance: float) -> str:
         )
     if measured_loops:
         parts.append(_path(measured_loops, to_svg, fill="none", stroke=_AS_BUILT, width=2.0))
-    labels = _Labels(to_svg(planned))
-    parts.append(_arrows(planned, measured, distances, to_svg, factor, tolerance, labels=labels))
-    for member in check.members:
-        if member.deviation.within_tolerance:
-            continue
+    arrows = [(planned, measured, distances, 4.0)]
+    for member in failing:
         start, end = flat(member.planned), flat(member.measured)
         gaps = np.linalg.norm(
             np.asarray(member.measured, float) - np.asarray(member.planned, float), axis=1
         )
         # Where a member's vertex is one of the element's, the element's arrow is drawn.
         own = np.linalg.norm(start[:, None] - planned[None], axis=2).min(axis=1) > _SAME_VERTEX
-        parts.append(
-            _arrows(
-                start[own],
-                end[own],
-                gaps[own],
-                to_svg,
-                factor,
-                tolerance,
-                radius=3.0,
-                labels=labels,
-            )
-        )
+        arrows.append((start[own], end[own], gaps[own], 3.0))
+    labels = _Labels(width, height)
+    for start, end, _, _ in arrows:
+        labels.block_arrows(to_svg(start), to_svg(start + factor * (end - start)))
+    parts.append(_member_names(check, flat, to_svg, labels))
+    for start, end, gaps, radius in arrows:
+        parts.append(_arrows(start, end, gaps, to_svg, factor, tolerance, radius=radius))
+        for at, gap in zip(to_svg(start), gaps, strict=True):
+            labels.add(at, f"{gap * 1000:.1f}")
     parts.append(labels.svg())
-    parts.append(_scale_bars(span, scale, factor, height + 10, longest))
+    legend, legend_w, legend_h = _legend_row(check, span, scale, factor, longest, height + 12)
+    parts.append(legend)
+    total_w = max(width, legend_w)
     return (
-        f'<svg class="plan" viewBox="0 0 {width:.1f} {height + bar_room:.1f}" '
-        f'width="{width:.0f}" height="{height + bar_room:.0f}" '
-        f'role="img" aria-label="plan view of {_e(check.name or check.global_id)}">'
+        f'<svg class="plan" viewBox="0 0 {total_w:.1f} {height + legend_h:.1f}" '
+        f'width="{total_w:.0f}" height="{height + legend_h:.0f}" '
+        f'role="img" aria-label="elevation of {_e(check.name or check.global_id)}">'
         + "".join(parts)
         + "</svg>"
     )
 
 
-def _arrows(
-    planned, measured, distances, to_svg, factor, tolerance, *, radius=4.0, labels=None
-) -> str:
-    """An arrow from each planned vertex towards its as-built one, lengthened by ``factor``.
-
-    With ``labels`` each vertex gets its distance in mm, placed where it overlaps no other.
-    """
+def _arrows(planned, measured, distances, to_svg, factor, tolerance, *, radius=4.0) -> str:
+    """An arrow from each planned vertex towards its as-built one, lengthened by ``factor``."""
     parts = []
     tips = planned + factor * (measured - planned)
     for start, tip, distance in zip(to_svg(planned), to_svg(tips), distances, strict=True):
@@ -194,44 +231,111 @@ def _arrows(
             f'<circle cx="{start[0]:.1f}" cy="{start[1]:.1f}" r="{radius}" fill="{colour}" '
             'stroke="#fff"/>'
         )
-        if labels is not None:
-            labels.add(start, tip, f"{distance * 1000:.1f}")
+    return "".join(parts)
+
+
+def _member_names(check: ElementCheck, flat, to_svg, labels: _Labels) -> str:
+    """Each member's name on its planned face, along the member (turned for an upright one),
+    at the spot of its centre line nearest its middle that no arrow or label crosses."""
+    from .axes import long_direction
+
+    parts = []
+    for member in check.members:
+        rings = [flat(loop) for loop in member.planned_loops if len(loop) >= 3]
+        if not rings or not member.name:
+            continue
+        shape = shapely.union_all([shapely.make_valid(shapely.Polygon(r)) for r in rings])
+        if shape.is_empty or shape.area <= 0:
+            continue
+        centre, direction, length, _ = long_direction(shape)
+        upright = abs(direction[1]) > abs(direction[0])
+        text = member.name
+        long_px, short_px = len(text) * _CHAR_PX * 11 / 12 + 4, 14.0
+        w, h = (short_px, long_px) if upright else (long_px, short_px)
+        best = None
+        for t in (0.0, -0.12, 0.12, -0.24, 0.24, -0.36, 0.36):
+            x, y = to_svg(np.array([centre + t * length * direction]))[0]
+            box = (x - w / 2, y - h / 2, x + w / 2, y + h / 2)
+            crowd = sum(_overlap(box, other) for other in labels.obstacles)
+            if best is None or crowd < best[0]:
+                best = (crowd, box, x, y)
+            if crowd == 0:
+                break
+        _, box, x, y = best
+        labels.block(box)
+        turn = f' transform="rotate(-90 {x:.1f} {y:.1f})"' if upright else ""
+        parts.append(
+            f'<text x="{x:.1f}" y="{y + 4:.1f}" text-anchor="middle" class="member"{turn}>'
+            f"{_e(text)}</text>"
+        )
     return "".join(parts)
 
 
 class _Labels:
-    """Greedy placement of vertex labels: the first of eight spots around the vertex whose box
-    overlaps no placed label, no vertex and no arrow tip; else the least crowded spot."""
+    """Greedy placement of vertex labels inside a ``width`` x ``height`` drawing: the nearest
+    spot around the vertex, on widening rings, whose box overlaps no placed label, no member
+    name, no vertex and no arrow; a label set off its vertex gets a thin leader line."""
 
-    _SPOTS = ((6, -6), (6, 16), (-6, -6), (-6, 16), (10, 5), (-10, 5), (0, -12), (0, 22))
+    _RINGS = (7.0, 16.0, 28.0, 42.0, 60.0, 84.0)
+    _DIRECTIONS = 16
 
-    def __init__(self, vertices: np.ndarray) -> None:
-        self.obstacles = [
-            (x - 4, y - 4, x + 4, y + 4) for x, y in np.asarray(vertices).reshape(-1, 2)
-        ]
-        self.placed: list[tuple[float, float, str, str]] = []
+    def __init__(self, width: float, height: float) -> None:
+        self.width, self.height = width, height
+        self.obstacles: list[tuple[float, float, float, float]] = []
+        self.placed: list[tuple[tuple[float, float, float, float], str, tuple | None]] = []
 
-    def add(self, at, tip, text: str) -> None:
-        width, height = 6.8 * len(text), 11.0
-        self.obstacles.append((tip[0] - 4, tip[1] - 4, tip[0] + 4, tip[1] + 4))
+    def block(self, box) -> None:
+        self.obstacles.append(tuple(box))
+
+    def block_arrows(self, starts: np.ndarray, tips: np.ndarray) -> None:
+        """Keep labels off each vertex dot and each arrow (sampled every 4 px)."""
+        for start, tip in zip(np.reshape(starts, (-1, 2)), np.reshape(tips, (-1, 2)), strict=True):
+            steps = max(1, int(np.linalg.norm(tip - start) // 4))
+            for t in np.linspace(0.0, 1.0, steps + 1):
+                x, y = start + t * (tip - start)
+                self.block((x - 4, y - 4, x + 4, y + 4))
+
+    def add(self, at, text: str) -> None:
+        width, height = _CHAR_PX * len(text) + 2, 15.0  # the font's whole line box
         best = None
-        for dx, dy in self._SPOTS:
-            x0 = at[0] + dx if dx >= 0 else at[0] + dx - width
-            box = (x0, at[1] + dy - height, x0 + width, at[1] + dy)
-            crowd = sum(_overlap(box, other) for other in self.obstacles)
-            if best is None or crowd < best[0]:
-                best = (crowd, box, "start")
-            if crowd == 0:
+        for ring in self._RINGS:
+            for k in range(self._DIRECTIONS):
+                angle = -math.pi / 4 + 2 * math.pi * k / self._DIRECTIONS
+                dx, dy = math.cos(angle), math.sin(angle)
+                cx = at[0] + dx * (ring + width / 2)
+                cy = at[1] + dy * (ring + height / 2)
+                box = (cx - width / 2, cy - height / 2, cx + width / 2, cy + height / 2)
+                if box[0] < 1 or box[1] < 1 or box[2] > self.width - 1 or box[3] > self.height - 1:
+                    continue
+                crowd = sum(_overlap(box, other) for other in self.obstacles)
+                if best is None or crowd < best[0]:
+                    best = (crowd, box, ring)
+                if crowd == 0:
+                    break
+            if best is not None and best[0] == 0:
                 break
-        _, box, anchor = best
+        if best is None:
+            return
+        _, box, ring = best
         self.obstacles.append(box)
-        self.placed.append((box[0], box[3] - 1, anchor, text))
+        leader = None
+        if ring > self._RINGS[1]:
+            ends = np.clip(at, (box[0], box[1]), (box[2], box[3]))
+            leader = (at[0], at[1], float(ends[0]), float(ends[1]))
+        self.placed.append((box, text, leader))
 
     def svg(self) -> str:
-        return "".join(
-            f'<text x="{x:.1f}" y="{y:.1f}" text-anchor="{anchor}" class="lbl">{_e(text)}</text>'
-            for x, y, anchor, text in self.placed
-        )
+        parts = []
+        for box, text, leader in self.placed:
+            if leader is not None:
+                parts.append(
+                    f'<line x1="{leader[0]:.1f}" y1="{leader[1]:.1f}" x2="{leader[2]:.1f}" '
+                    f'y2="{leader[3]:.1f}" stroke="#6b7280" stroke-width="0.8"/>'
+                )
+            parts.append(
+                f'<text x="{box[0] + 1:.1f}" y="{box[3] - 4:.1f}" class="lbl">{_e(text)}</text>'
+            )
+        return "".join(parts)
 
 
 def _overlap(a, b) -> float:
@@ -297,19 +401,22 @@ def depth_view_svg(check: ElementCheck, depth_rgb: np.ndarray) -> str:
 
 
 def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
+    verdict, by = overall_verdict(element)
     moved = [m for m in element.members if m.deviation.verdict == "FAIL"]
     unseen = [m for m in element.members if m.deviation.verdict == "NOT_MEASURED"]
     dev = element.deviation
-    ok = dev.verdict == "PASS" and not moved and not unseen
-    failed = dev.verdict == "FAIL" or moved
-    open_ = dev.verdict == "INCONCLUSIVE" and not failed
-    pill = "PASS" if ok else "FAIL" if failed else "INCONCLUSIVE" if open_ else "NOT MEASURED"
-    pill_class = "ok" if ok else "open" if open_ else "bad"
+    open_ = dev.verdict == "INCONCLUSIVE"
     own = "within" if dev.within_tolerance else "beyond"
     band = f" ±{_mm(dev.uncertainty)} (95%)" if math.isfinite(dev.uncertainty) else ""
     note = ""
+    if by and dev.measured:
+        note = (
+            f"It reads {_word(verdict)} because its member{'s' * (len(by) > 1)} "
+            + ", ".join(_e(_label(m)) for m in by)
+            + f" {'do' if len(by) > 1 else 'does'}, though its own figures {_word(dev.verdict)}. "
+        )
     if moved:
-        note = "Members beyond the tolerance: " + ", ".join(_e(_label(m)) for m in moved) + ". "
+        note += "Members beyond the tolerance: " + ", ".join(_e(_label(m)) for m in moved) + ". "
     if unseen:
         note += (
             "Not measured (too little seen): "
@@ -326,7 +433,8 @@ def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
         headline = (
             f"Hausdorff <b>{_mm(dev.hausdorff)}</b>{band} ({own} ±{_mm(tolerance)}"
             + ("; the tolerance lies inside the band, so the capture cannot decide" * open_)
-            + f"); offset {_vector_mm(dev.offset)}; {measured}"
+            + f"); {_local_text(dev)}; offset in project x, y, z {_vector_mm(dev.offset)}; "
+            f"{measured}"
         )
     else:
         headline = (
@@ -335,17 +443,18 @@ def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
         )
     plan = plan_view_svg(element, tolerance=tolerance)
     plan_figure = (
-        f'<figure style="width:{_svg_width(plan)}px">{plan}<figcaption>Plan view seen from the '
-        "camera: planned face "
-        f"{_swatch(_PLANNED_FILL, _PLANNED_LINE, fill=True)}, as-built outline "
-        f"{_swatch('none', _AS_BUILT)}. An arrow runs from each planned vertex to its as-built "
-        "vertex; labels are the distance in mm.</figcaption></figure>"
+        f'<figure style="width:{_svg_width(plan)}px">{plan}<figcaption>Elevation seen from '
+        "the camera, to scale: planned face "
+        f"{_swatch(_PLANNED_FILL, _PLANNED_LINE, fill=True)} with its members named, as-built "
+        f"outline {_swatch('none', _AS_BUILT)}. An arrow runs from each planned vertex to its "
+        "as-built vertex, green within the tolerance, red beyond it; labels are the distance "
+        "in mm.</figcaption></figure>"
         if plan
-        else "<figure><p>Too few planned points for a plan view.</p></figure>"
+        else "<figure><p>Too few planned points for an elevation.</p></figure>"
     )
     return f"""
 <section class="element">
-  <h2><span class="pill {pill_class}">{pill}</span>
+  <h2><span class="pill {_PILL[verdict]}">{verdict.replace("_", " ")}</span>
     {_e(_label(element))}
     <small>{_e(element.ifc_class)} · <code>{_e(element.global_id)}</code></small></h2>
   <p class="headline">{headline}
@@ -360,6 +469,28 @@ def _element_section(element: ElementCheck, depth_rgb, tolerance: float) -> str:
     {plan_figure}
   </div>
 </section>"""
+
+
+_PILL = {"PASS": "ok", "FAIL": "bad", "INCONCLUSIVE": "open", "NOT_MEASURED": "unseen"}
+
+
+def _word(verdict: str) -> str:
+    return {"PASS": "pass", "FAIL": "fail", "INCONCLUSIVE": "are inconclusive"}.get(
+        verdict, "are not measured"
+    )
+
+
+def _local_text(dev) -> str:
+    """The offset in the element's own axes and its turn in the face, for the headline."""
+    local = getattr(dev, "offset_local", None)
+    turn = getattr(dev, "rotation_in_plane", None)
+    parts = []
+    if local is not None and np.isfinite(local).all():
+        along, across, normal = (_signed_mm(c) for c in local)
+        parts.append(f"offset along {along}, across {across}, out of the face {normal} mm")
+    if turn is not None and math.isfinite(turn):
+        parts.append(f"turned <b>{_degrees(turn)}°</b> in its plane")
+    return "; ".join(parts) or "no offset in its own axes"
 
 
 def _svg_width(svg: str) -> str:
@@ -405,12 +536,15 @@ def _table(run: CheckRun) -> str:
     for element in run.elements:
         for check, member in ((element, False), *((m, True) for m in element.members)):
             dev = check.deviation
-            verdict = dev.verdict
-            colour = tolerance_color(dev.hausdorff, run.tolerance) if dev.measured else "inherit"
-            word = {"NOT_MEASURED": "not measured", "INCONCLUSIVE": "inconclusive"}.get(
-                verdict, verdict.lower()
-            )
-            pill = {"PASS": "ok", "INCONCLUSIVE": "open"}.get(verdict, "bad")
+            verdict, by = (dev.verdict, ()) if member else overall_verdict(check)
+            colour = VERDICT_COLORS[dev.verdict] if dev.measured else "inherit"
+            word = verdict.replace("_", " ").lower()
+            why = ""
+            if by:
+                names = ", ".join(_e(_label(m)) for m in by)
+                why = f'<br><small class="why">member {names}</small>'
+            local = getattr(dev, "offset_local", None)
+            turn = getattr(dev, "rotation_in_plane", None)
             rows.append(
                 f'<tr class="{"member" if member else "assembly"}">'
                 f"<td>{_e(_label(check))}<br><small>{_e(check.ifc_class)} · "
@@ -419,15 +553,17 @@ def _table(run: CheckRun) -> str:
                 f"<b>{_mm(dev.hausdorff, unit=False)}</b></td>"
                 f'<td class="num">{_mm(dev.uncertainty, unit=False)}</td>'
                 f'<td class="num">{_mm(dev.mean, unit=False)}</td>'
-                f'<td class="num">{_mm(dev.rms, unit=False)}</td>'
+                f'<td class="num">{_vector_mm(local, unit=False)}</td>'
+                f'<td class="num">{_degrees(turn)}</td>'
                 f'<td class="num">{_vector_mm(dev.offset, unit=False)}</td>'
                 f'<td class="num">{dev.matched_vertices} of {dev.planned_vertices}</td>'
-                f'<td><span class="pill {pill}">{word}</span>'
+                f'<td><span class="pill {_PILL[verdict]}">{word}</span>{why}'
                 "</td></tr>"
             )
     return (
         "<table><thead><tr><th>Element</th><th>Hausdorff mm</th><th>± 95% mm</th>"
-        "<th>Mean mm</th><th>RMS mm</th><th>Offset x, y, z mm</th><th>Vertices measured</th>"
+        "<th>Mean mm</th><th>Offset along, across, normal mm</th><th>Turn °</th>"
+        "<th>Offset x, y, z mm</th><th>Vertices measured</th>"
         "<th>Verdict</th></tr></thead>"
         f"<tbody>{''.join(rows)}</tbody></table>"
     )
@@ -467,7 +603,7 @@ def _arrow_defs() -> str:
     markers = "".join(
         f'<marker id="tip-{level}" viewBox="0 0 10 10" refX="8" refY="5" markerWidth="5" '
         f'markerHeight="5" orient="auto"><path d="M0,0 L10,5 L0,10 z" fill="{colour}"/></marker>'
-        for level, colour in COLORS.items()
+        for level, colour in (*COLORS.items(), ("axis", "#111"))
     )
     return (
         '<svg width="0" height="0" style="position:absolute" aria-hidden="true">'
@@ -475,25 +611,87 @@ def _arrow_defs() -> str:
     )
 
 
-def _scale_bars(span: float, scale: float, factor: int, y: float, longest: float) -> str:
+def _legend_row(check: ElementCheck, span, scale, factor, longest, y) -> tuple[str, float, float]:
+    """Under the elevation: the scale bars (the frame's, and the arrows' when lengthened) and
+    the axes — the project's X, Y, Z as they lie in the drawing and the element's own along
+    and across. Returns the SVG, the width it needs and its height."""
     length = _nice(span / 4)
-    bars = [_bar(10, y, length * scale, f"{_length_text(length)}")]
+    parts = [_bar(10, y, length * scale, _length_text(length))]
+    widths = [10 + max(length * scale, _text_px(_length_text(length)))]
     if factor > 1:
         deviation = _nice(max(longest, 1e-4))
-        bars.append(
-            _bar(
-                30 + length * scale + 40,
-                y,
-                deviation * factor * scale,
-                f"{_length_text(deviation)} deviation (arrows ×{factor})",
+        text = f"{_length_text(deviation)} deviation (arrows ×{factor})"
+        parts.append(_bar(10, y + 40, deviation * factor * scale, text))
+        widths.append(10 + max(deviation * factor * scale, _text_px(text)))
+    else:
+        text = "arrows to the same scale"
+        parts.append(f'<text x="10" y="{y + 56:.1f}" class="lbl">{text}</text>')
+        widths.append(10 + _text_px(text))
+    x = max(widths) + 40
+    axes = np.asarray(check.face_axes, np.float64)[:2]
+    normal = np.cross(axes[0], axes[1])
+    project = [
+        (name, axes @ e, float(normal @ e)) for name, e in zip("XYZ", np.eye(3), strict=True)
+    ]
+    parts.append(_triad(x, y + 40, project, "project axes"))
+    own = _own_axes(check, normal)
+    if own is not None:
+        along, across = own
+        parts.append(
+            _triad(
+                x + 150,
+                y + 40,
+                [("along", axes @ along, 0.0), ("across", axes @ across, 0.0)],
+                "element axes",
             )
         )
-    else:
-        bars.append(
-            f'<text x="{30 + length * scale + 40:.1f}" y="{y + 24:.1f}" class="lbl">'
-            "arrows to the same scale</text>"
+    return "".join(parts), x + (320 if own is not None else 150), 112.0
+
+
+def _own_axes(check: ElementCheck, normal: np.ndarray):
+    """The element's along and across directions (project frame), as its offsets are read."""
+    from .axes import face_axes
+
+    try:
+        frame = face_axes(check.planned_loops, normal=normal)
+    except Exception:  # noqa: BLE001 - no loops to take axes from: no element axes drawn
+        return None
+    return frame[0], frame[1]
+
+
+def _triad(x: float, y: float, arrows, title: str) -> str:
+    """Arrows from (x, y) for directions given in the drawing's 2-D frame (y up), each
+    labelled; one nearly out of the drawing is shown as a dot (towards the viewer) or a
+    cross (away)."""
+    parts = [f'<text x="{x - 20:.1f}" y="{y + 26:.1f}" class="lbl">{_e(title)}</text>']
+    notes, placed = [], []
+    for name, direction, out in arrows:
+        reach = float(np.linalg.norm(direction))
+        if reach < 0.5:
+            notes.append(f"{name} {'⊙ toward you' if out > 0 else '⊗ away'}")
+            continue
+        dx, dy = 34 * direction[0], -34 * direction[1]
+        parts.append(
+            f'<line x1="{x:.1f}" y1="{y:.1f}" x2="{x + dx:.1f}" y2="{y + dy:.1f}" '
+            'stroke="#111" stroke-width="1.5" marker-end="url(#tip-axis)"/>'
         )
-    return "".join(bars)
+        tx, ty = x + dx * 1.3, y + dy * 1.3 + 4
+        while any(abs(tx - ox) < 24 and abs(ty - oy) < 13 for ox, oy in placed):
+            ty += 13  # two axes nearly alike: their names one under the other
+        placed.append((tx, ty))
+        anchor = "end" if dx < -5 else "start" if dx > 5 else "middle"
+        parts.append(
+            f'<text x="{tx:.1f}" y="{ty:.1f}" text-anchor="{anchor}" class="lbl">{_e(name)}</text>'
+        )
+    for index, note in enumerate(notes):
+        parts.append(
+            f'<text x="{x - 20:.1f}" y="{y + 40 + 14 * index:.1f}" class="lbl">{_e(note)}</text>'
+        )
+    return "".join(parts)
+
+
+def _text_px(text: str) -> float:
+    return _CHAR_PX * len(text) + 4
 
 
 def _bar(x: float, y: float, length: float, text: str) -> str:
@@ -561,11 +759,21 @@ def _mm(metres: float, *, unit: bool = True) -> str:
 
 
 def _vector_mm(vector, *, unit: bool = True) -> str:
-    vector = np.asarray(vector, np.float64)
-    if not np.isfinite(vector).all():
+    if vector is None or not np.isfinite(np.asarray(vector, np.float64)).all():
         return "–"
-    text = ", ".join(f"{round(c * 1000, 1) + 0.0:+.1f}" for c in vector)
+    text = ", ".join(_signed_mm(c) for c in np.asarray(vector, np.float64))
     return f"({text}) mm" if unit else text
+
+
+def _signed_mm(metres: float) -> str:
+    return f"{round(metres * 1000, 1) + 0.0:+.1f}"
+
+
+def _degrees(radians: float | None) -> str:
+    """Degrees with a sign to 0.01°; a dash when not known."""
+    if radians is None or not math.isfinite(radians):
+        return "–"
+    return f"{round(math.degrees(radians), 2) + 0.0:+.2f}"
 
 
 def _e(text) -> str:
@@ -582,18 +790,21 @@ main{max-width:1120px;margin:0 auto;padding:0 20px 40px}
 h2{font-size:19px;margin:28px 0 8px}h2 small{font-weight:400;color:#555;font-size:13px}
 table{border-collapse:collapse;background:#fff;width:100%;font-size:14px}
 th,td{border-bottom:1px solid #e3e5e8;padding:6px 10px;text-align:left;vertical-align:top}
-th{background:#eef0f3;font-weight:600}td.num{text-align:right;font-variant-numeric:tabular-nums}
+th{background:#eef0f3;font-weight:600}td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
 tr.member td:first-child{padding-left:28px}tr.assembly td{font-weight:600}
 tr.assembly small,tr.member small{font-weight:400;color:#666}
 .pill{display:inline-block;padding:1px 9px;border-radius:10px;color:#fff;font-size:13px;
 font-weight:600}
 .pill.ok{background:#1a7f37}.pill.bad{background:#c62828}.pill.open{background:#b26a00}
+.pill.unseen{background:#6b7280}
 .element{background:#fff;border:1px solid #e3e5e8;border-radius:6px;padding:4px 18px 12px;
 margin-top:22px}
 .figures{display:flex;flex-wrap:wrap;gap:18px}figure{margin:0}
 figcaption{font-size:13px;color:#444;margin-top:4px}
 svg.depth{background:#000;border-radius:3px}
 svg .lbl{font-size:12px;fill:#111;paint-order:stroke;stroke:#fff;stroke-width:3px}
+svg .member{font-size:11px;font-style:italic;fill:#374151;paint-order:stroke;stroke:#fff;
+stroke-width:3px}td small.why{color:#c62828;font-weight:400}
 svg.key{vertical-align:middle}
 .legend span.sw{display:inline-block;width:12px;height:12px;border-radius:6px;margin:0 4px 0 12px;
 vertical-align:middle}
@@ -610,11 +821,14 @@ _PAGE = """<!DOCTYPE html>
 <main>
 <h2>Elements</h2>
 {table}
-<p class="legend">Colours against the tolerance:
-<span class="sw" style="background:#1a7f37"></span>within
-<span class="sw" style="background:#d4860b"></span>up to twice
-<span class="sw" style="background:#c62828"></span>beyond. Offsets are the mean displacement
-as-built minus planned, project frame.</p>
+<p class="legend">Colours follow the verdict:
+<span class="sw" style="background:#1a7f37"></span>within the tolerance
+<span class="sw" style="background:#c62828"></span>beyond it
+<span class="sw" style="background:#b26a00"></span>inconclusive (the tolerance lies inside the
+95% band) <span class="sw" style="background:#6b7280"></span>not measured. Offsets are the
+mean displacement of the measured vertices, as-built minus planned: along the element's
+length, across it in its face and out of the face (toward the camera +), and in the project's
+x, y, z; the turn is in the face's plane, counter-clockwise as seen from the camera +.</p>
 {sections}
 <h2>Registration</h2>
 {registration}

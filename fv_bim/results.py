@@ -266,6 +266,12 @@ class Deviation:
     0–1. reason : why an element was not measured, when it was not. checked_at : aware.
     uncertainty : metres, the half-width of the Hausdorff distance's 95 % band (the
     registration's and the outline's noise, :mod:`fv_bim.uncertainty`); NaN when unknown.
+    offset_local : (3,) float64, metres, the offset in the member's own axes (along its
+    length, across it in the face, out of the face; :mod:`fv_bim.axes`), as-built minus
+    planned; None when not computed or nothing was matched. rotation_in_plane : radians,
+    counter-clockwise about the planned face's outward normal, as-built relative to planned
+    (a 2-D Kabsch fit of the matched vertices in the face); None when fewer than two vertices
+    were matched.
 
     ``verdict`` is NOT_MEASURED when too little was seen for one (fewer than
     :data:`MIN_MATCHED` vertices, or a coverage below :data:`MIN_COVERAGE`); else PASS when
@@ -288,6 +294,8 @@ class Deviation:
     coverage: float | None = None
     reason: str | None = None
     uncertainty: float = math.nan
+    offset_local: np.ndarray | None = None
+    rotation_in_plane: float | None = None
 
     def __post_init__(self) -> None:
         if self.planned_vertices is None:
@@ -326,8 +334,10 @@ class Deviation:
         return deviation_state(self.hausdorff, self.tolerance)
 
     def to_json(self) -> dict:
-        """The property set's names and values (lengths in metres, time as ISO 8601); the
-        lengths of an element not measured are None (JSON null), never guessed."""
+        """The property set's names and values (lengths in metres, ``RotationInPlane`` in
+        radians, time as ISO 8601); the lengths of an element not measured are None (JSON
+        null), never guessed, as are ``OffsetAlong``/``OffsetAcross``/``OffsetNormal`` and
+        ``RotationInPlane`` when not computed."""
         lengths = (
             self.hausdorff,
             self.mean,
@@ -341,6 +351,17 @@ class Deviation:
             name: float(value) if math.isfinite(value) else None
             for name, value in zip(PSET_LENGTHS, lengths, strict=True)
         }
+        local = (None,) * 3 if self.offset_local is None else tuple(map(float, self.offset_local))
+        values |= {
+            name: value if value is not None and math.isfinite(value) else None
+            for name, value in zip(
+                ("OffsetAlong", "OffsetAcross", "OffsetNormal"), local, strict=True
+            )
+        }
+        rotation = self.rotation_in_plane
+        values["RotationInPlane"] = (
+            float(rotation) if rotation is not None and math.isfinite(rotation) else None
+        )
         return {
             **values,
             "WithinTolerance": self.within_tolerance,
@@ -400,6 +421,8 @@ class CheckRun:
     noise : which noise model the capture was measured with, and why (a sentence).
 
     depth : (H, W) float64, metres, NaN = no data (the filtered capture, for pictures).
+    intrinsics : the capture's depth intrinsics (:class:`fv_vision.camera.Intrinsics`), for
+    what looks through its camera (a BCF viewpoint); None when not known.
     """
 
     model_path: str
@@ -410,6 +433,7 @@ class CheckRun:
     tolerance: float
     checked_at: datetime.datetime
     noise: str = ""
+    intrinsics: object | None = None
 
     @property
     def all_checks(self) -> tuple[ElementCheck, ...]:

@@ -31,6 +31,9 @@ ENV_VAR = "FV_BONSAI_VENV"
 DEFAULT_VENV = Path.home() / ".cache" / "framevision" / "bonsai-venv"
 #: Written into the venv once it is built: which kit it was built from.
 STAMP = "framevision-kit.json"
+#: What the add-on's cloud export needs beside Bonsai's own packages (pure wheels and lazrs;
+#: no numpy, which stays Bonsai's). Bonsai brings bcf-client itself.
+CLOUD_PACKAGES = ("laspy>=2.5", "lazrs>=0.6", "plyfile>=1.0")
 
 
 def venv_path() -> Path:
@@ -60,6 +63,17 @@ def ensure_venv(*, log=sys.stderr) -> Path:
             print(f"bonsai_env: installing {REPO} into {venv}", file=log, flush=True)
             subprocess.run(
                 [str(python), "-m", "pip", "install", "-q", "--no-deps", "-e", str(REPO)],
+                check=True,
+                stdout=log,
+                stderr=log,
+            )
+        missing = subprocess.run(
+            [str(python), "-c", "import laspy, lazrs, plyfile"], capture_output=True
+        ).returncode
+        if missing:
+            print(f"bonsai_env: installing {', '.join(CLOUD_PACKAGES)}", file=log, flush=True)
+            subprocess.run(
+                [str(python), "-m", "pip", "install", "-q", "--no-deps", *CLOUD_PACKAGES],
                 check=True,
                 stdout=log,
                 stderr=log,

@@ -242,6 +242,9 @@ def test_registration_shows_the_cloud_and_the_stakes_with_their_residuals(regist
     face = registered.check([SQUARE], tolerance=0.02).elements[0].planned_loops[0]
     normal = np.cross(face[1] - face[0], face[2] - face[0])
     points = cloud[2] - OFFSET
+    # Less the stakes' tag plates, which stand about in the face's plane beside the frame.
+    plates = np.array(list(stakes_from_model(registered.model).values()))
+    points = points[np.linalg.norm(points[:, None] - plates[None], axis=2).min(axis=1) > 0.2]
     on_face = points[np.abs((points - face[0]) @ (normal / np.linalg.norm(normal))) < 0.005]
     assert len(on_face) > 500
     low, high = face.min(axis=0) - 0.05, face.max(axis=0) + 0.05
@@ -393,8 +396,9 @@ def test_write_is_one_edit_of_the_plan_found_by_globalid(own_check, square_model
     assert ("edit", "fv.write_deviation") in plan.calls and len(psets) == 5
     from fv_bim.writeback import read_deviation
 
+    # The pset holds figures rounded to 0.1 mm (0.0001 in this metre model).
     assert read_deviation(square_model, SQUARE)["HausdorffDistance"] == pytest.approx(
-        own_check.run.elements[0].deviation.hausdorff, abs=1e-9
+        own_check.run.elements[0].deviation.hausdorff, abs=5e-5
     )
 
 

@@ -172,7 +172,8 @@ def test_write_deviation_then_save_ifc(square, tmp_path):
     assert bpy.ops.fv.save_ifc(filepath=str(out)) == {"FINISHED"}
     run = tool.session(square).run
     back = read_deviation(open_model(out), SQUARE)
-    assert back["HausdorffDistance"] == pytest.approx(run.elements[0].deviation.hausdorff, abs=1e-9)
+    # The pset holds figures rounded to 0.1 mm (0.0001 in this metre model).
+    assert back["HausdorffDistance"] == pytest.approx(run.elements[0].deviation.hausdorff, abs=5e-5)
     assert back["WithinTolerance"] is True
     with pytest.raises(RuntimeError, match="overwrite an input"):
         bpy.ops.fv.save_ifc(filepath=square.framevision.model_path)

@@ -141,12 +141,13 @@ def test_write_puts_the_pset_on_bonsais_file_and_in_its_pset_panel(project):
     )
     for global_id, expected in written["expected"].items():
         pset = written["on_live_file"][global_id]
-        assert pset["HausdorffDistance"] == pytest.approx(expected["HausdorffDistance"], abs=1e-9)
+        # The pset holds figures rounded to 0.1 mm (0.0001 in this metre model).
+        assert pset["HausdorffDistance"] == pytest.approx(expected["HausdorffDistance"], abs=5e-5)
         assert pset["Verdict"] == expected["Verdict"]
     # Bonsai's Object Properties panel (the frame active) lists it at once, no refresh needed.
     assert PSET not in written["panel_before"]
     assert written["panel"][PSET]["HausdorffDistance"] == pytest.approx(
-        written["expected"][RECTANGLE]["HausdorffDistance"], abs=1e-9
+        written["expected"][RECTANGLE]["HausdorffDistance"], abs=5e-5
     )
 
 
@@ -178,7 +179,7 @@ def test_after_save_as_a_write_lands_in_bonsais_file_and_on_disk(project):
         for global_id, values in expected.items():
             pset = saved[where][global_id]
             assert pset is not None, (where, global_id)
-            assert pset["HausdorffDistance"] == pytest.approx(values["HausdorffDistance"], abs=1e-9)
+            assert pset["HausdorffDistance"] == pytest.approx(values["HausdorffDistance"], abs=5e-5)
     assert saved["old_project_untouched"]
 
 

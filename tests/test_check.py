@@ -138,7 +138,8 @@ def test_a_tolerance_inside_the_band_is_inconclusive_and_fails_unless_accepted(
     assert entry["DeviationUncertainty"] == pytest.approx(frame.uncertainty, rel=1e-6)
     values = read_deviation(open_model(tmp_path / "out.ifc"), MANIFEST["square_ok"]["element"])
     assert values["Verdict"] == "INCONCLUSIVE"
-    assert values["DeviationUncertainty"] == pytest.approx(frame.uncertainty, rel=1e-6)
+    # The pset rounds to 0.1 mm; the JSON report keeps full precision.
+    assert values["DeviationUncertainty"] == pytest.approx(frame.uncertainty, abs=5e-5)
     accepted = check_args("square_ok", tmp_path, "--tolerance", tight, "--inconclusive", "pass")
     (tmp_path / "out.ifc").unlink()
     assert cli.main(accepted) == 0
@@ -239,6 +240,27 @@ def test_fv_demo_checks_every_sample_and_writes_the_reports(tmp_path, capsys):
         assert (tmp_path / f"{name}.ifc").is_file()
         assert (tmp_path / f"{name}.html").is_file()
         assert json.loads((tmp_path / f"{name}.report.json").read_text())["elements"]
+    # Each sample reads the verdict it was built to show; no observations file is read.
+    table = printed[printed.rindex("capture ") :]
+    for name, entry in MANIFEST.items():
+        assert entry["verdict"].lower() in table.split(name)[1].split("\n")[0].lower()
+
+
+def test_fv_demo_fails_when_a_sample_reads_another_verdict_than_it_was_built_to_show(
+    tmp_path, capsys
+):
+    import shutil
+
+    samples = tmp_path / "samples" / "captures"
+    shutil.copytree(CAPTURES, samples, ignore=shutil.ignore_patterns("*.obs.csv"))
+    for model in SAMPLE_MODELS.glob("*.ifc"):
+        shutil.copy(model, samples.parent)
+    manifest = json.loads((samples / "manifest.json").read_text())
+    manifest["captures"] = [e for e in manifest["captures"] if e["name"] == "square_ok"]
+    manifest["captures"][0]["verdict"] = "FAIL"
+    (samples / "manifest.json").write_text(json.dumps(manifest))
+    assert cli.main(["demo", "--out", str(tmp_path / "out"), "--samples", str(samples)]) == 1
+    assert "square_ok: reads PASS, but the sample is built to show FAIL" in capsys.readouterr().err
 
 
 def test_when_one_output_cannot_be_written_none_is(tmp_path, capsys):

@@ -145,7 +145,9 @@ def test_targets_csv_holds_the_positions_the_json_has(tmp_path):
     with as_csv.open(newline="") as f:
         rows = list(csv.DictReader(f))
     payload = json.loads(as_json.read_text())
-    assert list(rows[0]) == ["element", "member", "name", "face", "index", "x", "y", "z"]
+    assert list(rows[0]) == ["element", "member", "name", "face", "index", "x", "y", "z"] + [
+        f"{v}_{c}" for v in ("approach", "axis") for c in "xyz"
+    ] + ["source"]
     assert len(rows) == len(payload["points"]) == 14
     for row, point in zip(rows, payload["points"], strict=True):
         assert row["element"] == SQUARE_FRAME

@@ -31,15 +31,17 @@ from fv_bim.report import (
     write_report_html,
     write_report_json,
 )
-from fv_bim.report_html import COLORS, plan_view_svg
-from fv_bim.results import PSET_LENGTHS, CheckRun, Deviation, ElementCheck, Registration
+from fv_bim.report_html import COLORS, VERDICT_COLORS, plan_view_svg
+from fv_bim.results import CheckRun, Deviation, ElementCheck, Registration
+from fv_bim.writeback import PSET_ALL_LENGTHS
 from fv_vision.errors import FvError, OutputError
 from fv_vision.sim import paper_frame, pose_facing, simulate_capture
 
 WHEN = datetime.datetime(2026, 12, 13, 11, 30, tzinfo=datetime.UTC)
 MODELS = {"square": "square_extrusion.ifc", "rectangle": "rectangle_extrusion.ifc"}
 PSET_FIELDS = (
-    *PSET_LENGTHS,
+    *PSET_ALL_LENGTHS,
+    "RotationInPlane",
     "WithinTolerance",
     "Verdict",
     "Coverage",
@@ -270,9 +272,10 @@ def test_plan_view_states_exaggeration_only_when_needed(failing_run, passing_run
     assert "arrows ×10" in plan_view_svg(passing_run.elements[0], tolerance=0.02)
     assert "arrows ×50" in plan_view_svg(small, tolerance=0.02)
     assert "same scale" in plan_view_svg(big, tolerance=0.02)
-    svg = plan_view_svg(check, tolerance=0.01)
-    assert svg.count(f'fill="{COLORS["near"]}"') == len(check.planned)
-    assert svg.count(f'fill="{COLORS["beyond"]}"') == own_vertices(check, check.members[0])
+    svg = plan_view_svg(check, tolerance=0.01)  # 12 mm and the rail's 27 mm: all beyond, red
+    assert svg.count(f'fill="{COLORS["within"]}"') == 0
+    every = len(check.planned) + own_vertices(check, check.members[0])
+    assert svg.count(f'fill="{COLORS["beyond"]}"') == every
     svg = plan_view_svg(big, tolerance=0.02)
     every = len(big.planned) + sum(own_vertices(big, m) for m in big.members)
     assert svg.count(f'fill="{COLORS["beyond"]}"') == every
@@ -310,10 +313,14 @@ def test_the_terminal_table_reads_each_state_the_html_and_add_on_show(failing_ru
     # The rail is 27 mm off against 20 mm: beyond the tolerance, within twice it ("near").
     table = format_run(failing_run).splitlines()
     rail = failing_run.elements[0].members[0]
-    (row,) = [line for line in table if (rail.name or rail.global_id) in line]
-    assert row.rstrip().endswith(f"NO ({rail.deviation.state})") and rail.deviation.state == "near"
-    frame = [line for line in table if "IfcElementAssembly" in line]
-    assert frame[0].rstrip().endswith("yes")
+    (row,) = [line for line in table if f"IfcMember {rail.name}" in line]
+    assert row.rstrip().endswith("NO (up to twice the tolerance)")
+    assert rail.global_id in row
+    # The frame's own corners pass, but it is not built right: its row says which member fails.
+    frame = failing_run.elements[0]
+    assert frame.deviation.verdict == "PASS"
+    (row,) = [line for line in table if "IfcElementAssembly" in line]
+    assert frame.global_id in row and row.rstrip().endswith(f"NO: member {rail.name} beyond")
     assert table[-1].startswith("FAIL: 1 of 5")
 
 
@@ -349,9 +356,111 @@ def test_an_element_not_measured_has_no_figures_a_reason_and_does_not_pass(passi
         frame.members[0].planned
     )
     assert report_json(run)["summary"]["verdicts"]["NOT_MEASURED"] == 1
-    row = next(line for line in format_run(run).splitlines() if hidden.name in line)
+    row = next(line for line in format_run(run).splitlines() if f"IfcMember {hidden.name}" in line)
     assert row.rstrip().endswith("not measured (occluded)") and " nan" not in row
     assert "not measured" in format_run(run).splitlines()[-1]
     page = write_report_html(run, tmp_path / "r.html").read_text()
     text = re.sub(r"base64,[^\"]+", "", page)  # the embedded depth image's bytes
     assert "NOT MEASURED" in text and "occluded" in text and "nan" not in text.lower()
+
+
+def test_html_colours_follow_the_verdict_and_an_assembly_fails_by_its_member(failing_run):
+    page = re.sub(r"base64,[^\"]+", "", write_report_html_text(failing_run))
+    frame = failing_run.elements[0]
+    rail = frame.members[0]
+    assert frame.deviation.verdict == "PASS" and rail.deviation.verdict == "FAIL"
+    rows = re.findall(r"<tr class=\"(?:assembly|member)\">.*?</tr>", page)
+    (frame_row,) = [r for r in rows if frame.global_id in r]
+    assert 'class="pill bad">fail' in frame_row and f"member {rail.name}" in frame_row
+    (rail_row,) = [r for r in rows if rail.global_id in r]
+    # 27 mm against 20 mm: red like its "fail", never the amber kept for inconclusive.
+    assert f"color:{VERDICT_COLORS['FAIL']}" in rail_row and "#b26a00" not in rail_row
+    assert "Elevation seen from the camera" in page and "Plan view" not in page
+    assert "project axes" in page
+
+
+def write_report_html_text(run) -> str:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        return write_report_html(run, Path(folder) / "r.html").read_text()
+
+
+_PROBE = """<pre id="fv-layout"></pre><script>
+const out = [];
+for (const svg of document.querySelectorAll('svg.plan')) {
+  const f = svg.getBoundingClientRect();
+  const boxes = [...svg.querySelectorAll('text')].map(t => {
+    const r = t.getBoundingClientRect();
+    return [t.textContent, r.left, r.top, r.right, r.bottom];
+  });
+  out.push({frame: [f.left, f.top, f.right, f.bottom], boxes});
+}
+document.getElementById('fv-layout').textContent = JSON.stringify(out);
+</script>"""
+
+
+def text_layout(page: Path, tmp_path: Path) -> list[dict]:
+    """Every text box of each elevation as Chromium lays it out (CSS pixels)."""
+    import subprocess
+
+    binary = require_chromium()
+    probe = tmp_path / "probe.html"
+    probe.write_text(page.read_text().replace("</body>", _PROBE + "</body>"))
+    done = subprocess.run(
+        [
+            str(binary),
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--window-size=1400,2000",
+            "--dump-dom",
+            probe.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    found = re.search(r'<pre id="fv-layout">(.*?)</pre>', done.stdout, re.S)
+    assert found, done.stderr[-2000:]
+    return json.loads(found.group(1).replace("&quot;", '"').replace("&amp;", "&"))
+
+
+@pytest.fixture(scope="module")
+def stud_wall_page(tmp_path_factory):
+    """The bundled stud wall turned 2° in its plane, checked as fv check does."""
+    from fv_bim.check import check_files
+
+    _, run = check_files(
+        SAMPLE_MODELS / "stud_wall_mm.ifc",
+        SAMPLE_MODELS / "captures" / "stud_wall_rotated_2deg.npz",
+        elements=["3zMXg0jFrK8ARQvKAY0Kx4"],
+    )
+    return write_report_html(run, tmp_path_factory.mktemp("wall") / "wall.html")
+
+
+def test_the_stud_wall_page_states_its_2_degree_turn(stud_wall_page):
+    page = stud_wall_page.read_text()
+    (turn,) = re.findall(r"turned <b>([+-]\d+\.\d+)°</b>", page)
+    assert abs(float(turn)) == pytest.approx(2.0, abs=0.15)
+    names = re.findall(r'class="member"[^>]*>([^<]+)</text>', page)
+    assert sorted(names) == ["bottom plate", "stud 1", "stud 2", "stud 3", "stud 4", "top plate"]
+    assert "element axes" in page
+
+
+def test_chromium_lays_out_no_label_over_another_and_none_clipped(stud_wall_page, tmp_path):
+    (elevation,) = text_layout(stud_wall_page, tmp_path)
+    x0, y0, x1, y1 = elevation["frame"]
+    boxes = elevation["boxes"]
+    assert len(boxes) > 20  # 16 vertex labels, 6 member names, scale bars, axes
+    for text, left, top, right, bottom in boxes:
+        assert x0 - 0.5 <= left and right <= x1 + 0.5 and y0 - 0.5 <= top and bottom <= y1 + 0.5, (
+            f"{text!r} is clipped"
+        )
+    for i, (a, *box_a) in enumerate(boxes):
+        for b, *box_b in boxes[i + 1 :]:
+            wide = min(box_a[2], box_b[2]) - max(box_a[0], box_b[0])
+            tall = min(box_a[3], box_b[3]) - max(box_a[1], box_b[1])
+            assert wide <= 1 or tall <= 1, f"{a!r} overlaps {b!r}"

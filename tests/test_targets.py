@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 import shlex
@@ -88,8 +89,8 @@ def test_a_transform_gives_targets_in_the_camera_frame_facing_it():
     model = open_model(SQUARE)
     project = target_points(model, SQUARE_GUID)
     pose = _camera_pose(2.0)
-    camera = target_points(model, SQUARE_GUID, transform=pose)
-    assert camera.frame == "transform"
+    camera = target_points(model, SQUARE_GUID, transform=pose, frame="camera")
+    assert camera.frame == "camera"
     back = camera.positions @ pose[:3, :3].T + pose[:3, 3]
     np.testing.assert_allclose(back, project.positions, atol=1e-9)
     np.testing.assert_allclose(camera.positions[:, 2], 2.0, atol=1e-9)
@@ -99,7 +100,7 @@ def test_a_transform_gives_targets_in_the_camera_frame_facing_it():
 def test_a_camera_behind_the_frame_gets_the_back_face():
     behind = _camera_pose(-2.0)
     behind[:3, [0, 2]] *= -1  # turned round about its (vertical) y axis
-    targets = target_points(open_model(SQUARE), SQUARE_GUID, transform=behind)
+    targets = target_points(open_model(SQUARE), SQUARE_GUID, transform=behind, frame="camera")
     np.testing.assert_allclose(targets.positions[:, 2], 2.0 - 0.038, atol=1e-9)
     np.testing.assert_allclose(targets.normal, [0, 0, -1], atol=1e-9)
 
@@ -138,8 +139,8 @@ def test_a_similarity_from_fv_register_gives_targets_at_the_same_places(tmp_path
     scaled[:3, :3] *= 1.002
     path = tmp_path / "similar.json"
     path.write_text(json.dumps({"matrix": scaled.tolist(), "rms": 0.001, "scale": 1.002}))
-    similar = target_points(model, frame, transform=read_transform(path).matrix)
-    rigid = target_points(model, frame, transform=pose)
+    similar = target_points(model, frame, transform=read_transform(path).matrix, frame="camera")
+    rigid = target_points(model, frame, transform=pose, frame="camera")
     back = similar.positions @ scaled[:3, :3].T + scaled[:3, 3]
     np.testing.assert_allclose(back, rigid.positions @ pose[:3, :3].T + pose[:3, 3], atol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(similar.normal), 1.0, atol=1e-12)
@@ -245,3 +246,68 @@ def test_docs_example_prints_what_the_doc_shows(capsys, monkeypatch, tmp_path):
             expected = expected[1:]
             lines = lines[-len(expected) :]
         assert lines == expected
+
+
+def test_each_target_is_a_pose_approaching_the_face_along_its_member():
+    targets = target_points(open_model(SQUARE), SQUARE_GUID)
+    for point in targets.points:
+        np.testing.assert_allclose(point.approach, -targets.normal, atol=1e-12)
+        assert abs(point.axis @ point.approach) < 1e-12 and point.source == "planned"
+    studs = _by_member(targets)["stud 1"]
+    stud = next(p for p in targets.points if p.name == "stud 1")
+    run = (studs[-1] - studs[0]) / np.linalg.norm(studs[-1] - studs[0])
+    np.testing.assert_allclose(stud.axis, run, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "payload, option, frame",
+    [
+        (lambda m: {"matrix": m, "rms": 0.001, "residuals": {}, "rejected": []}, [], "camera"),
+        (lambda m: m, [], "robot"),
+        (lambda m: m, ["--frame", "camera"], "camera"),
+    ],
+)
+def test_cli_names_the_frame_and_gives_every_vector_in_it(capsys, tmp_path, payload, option, frame):
+    pose = _camera_pose(2.0)
+    (tmp_path / "t.json").write_text(json.dumps(payload(pose.tolist())))
+    out = tmp_path / "targets.json"
+    argv = ["--transform", str(tmp_path / "t.json"), *option, "--json", str(out)]
+    status, printed, _ = _run(capsys, "targets", str(SQUARE), "--element", SQUARE_GUID, *argv)
+    assert status == 0 and printed.rstrip().endswith(f"metres, {frame} frame")
+    payload = json.loads(out.read_text())
+    project = target_points(open_model(SQUARE), SQUARE_GUID)
+    assert payload["frame"] == frame
+    for point, planned in zip(payload["points"], project.points, strict=True):
+        assert point["source"] == "planned"
+        np.testing.assert_allclose(pose[:3, :3] @ point["xyz"] + pose[:3, 3], planned.position)
+        np.testing.assert_allclose(pose[:3, :3] @ point["approach"], planned.approach, atol=1e-12)
+        np.testing.assert_allclose(pose[:3, :3] @ point["axis"], planned.axis, atol=1e-12)
+
+
+def test_a_transform_without_a_frame_name_is_refused():
+    with pytest.raises(FvError, match='"camera" or "robot"'):
+        target_points(open_model(SQUARE), SQUARE_GUID, transform=_camera_pose(2.0))
+    status = main(["targets", str(SQUARE), "--element", SQUARE_GUID, "--frame", "robot"])
+    assert status == 2
+
+
+def test_cli_csv_gives_each_pose_in_the_transform_frame(capsys, tmp_path):
+    pose = _camera_pose(2.0)
+    (tmp_path / "t.json").write_text(json.dumps({"matrix": pose.tolist()}))
+    out = tmp_path / "targets.csv"
+    argv = ["--element", SQUARE_GUID, "--transform", str(tmp_path / "t.json"), "--csv", str(out)]
+    status, _, err = _run(capsys, "targets", str(SQUARE), *argv)
+    assert status == 0, err
+    with out.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    project = target_points(open_model(SQUARE), SQUARE_GUID)
+    assert len(rows) == len(project.points)
+    for row, planned in zip(rows, project.points, strict=True):
+        xyz, approach, axis = (
+            np.array([float(row[f"{key}{c}"]) for c in "xyz"]) for key in ("", "approach_", "axis_")
+        )
+        np.testing.assert_allclose(pose[:3, :3] @ xyz + pose[:3, 3], planned.position, atol=1e-9)
+        np.testing.assert_allclose(pose[:3, :3] @ approach, planned.approach, atol=1e-12)
+        np.testing.assert_allclose(pose[:3, :3] @ axis, planned.axis, atol=1e-12)
+        assert np.linalg.norm(approach) == pytest.approx(1.0) and row["source"] == "planned"
+        assert int(row["face"]) == project.face_index

@@ -5,11 +5,13 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import hashlib
+import math
 import shutil
 from pathlib import Path
 
 import ifcopenshell
 import ifcopenshell.util.element
+import ifcopenshell.util.unit
 import ifcopenshell.validate
 import numpy as np
 import pytest
@@ -147,6 +149,7 @@ def test_millimetre_model_reads_12_for_12_mm(tmp_path):
     back = read_deviation(open_model(out), check.global_id)
     assert back["HausdorffDistance"] == 0.012 and back["Tolerance"] == 0.02
     expected = check.deviation.to_json() | {"CheckedAt": "2026-12-13T11:30:05+00:00"}
+    expected = {name: value for name, value in expected.items() if value is not None}
     assert back.keys() == expected.keys()
     assert back == {name: pytest.approx(value) for name, value in expected.items()}
 
@@ -367,3 +370,155 @@ def test_hausdorff_is_over_the_matched_vertices_only():
     )
     assert dev.hausdorff == pytest.approx(0.003) and dev.verdict == "PASS"
     assert (dev.matched_vertices, dev.planned_vertices, dev.coverage) == (3, 4, 0.75)
+
+
+# --- what a coordinator reads: own axes, the turn, descriptions, 0.1 mm, the capture's hash --
+
+
+@pytest.fixture(scope="module")
+def checked_samples():
+    """The stud wall turned 2° and the rectangle whose stud is 25 mm off, checked as fv check
+    does (stakes found by their markers), their property sets read back from the new IFCs."""
+    from fv_bim.check import check_files
+
+    out = {}
+    folder = Path(__import__("tempfile").mkdtemp(prefix="fv-wb-"))
+    for name, model_name, element in (
+        ("stud_wall_rotated_2deg", "stud_wall_mm.ifc", "3zMXg0jFrK8ARQvKAY0Kx4"),
+        ("rectangle_stud_25mm", "rectangle_extrusion.ifc", "0phgXNje1PWPPAgyrtMffC"),
+    ):
+        capture = SAMPLE_MODELS / "captures" / f"{name}.npz"
+        model, run = check_files(SAMPLE_MODELS / model_name, capture, elements=[element])
+        path = write_deviations(model, run.elements, folder / f"{name}.ifc")
+        out[name] = (run, path, capture)
+    return out
+
+
+def psets_by_name(path: Path) -> dict:
+    """Member or element name → {property name: IfcPropertySingleValue}."""
+    f = ifcopenshell.open(str(path))
+    found = {}
+    for pset in f.by_type("IfcPropertySet"):
+        if pset.Name == PSET_NAME:
+            (rel,) = pset.DefinesOccurrence if hasattr(pset, "DefinesOccurrence") else (None,)
+            element = rel.RelatedObjects[0]
+            found[element.Name] = {prop.Name: prop for prop in pset.HasProperties}
+    return found, f
+
+
+def test_the_turned_stud_wall_reads_its_2_degrees_in_the_project_angle_unit(checked_samples):
+    run, path, _ = checked_samples["stud_wall_rotated_2deg"]
+    psets, f = psets_by_name(path)
+    panel = psets["stud_wall panel"]
+    turn = panel["RotationInPlane"].NominalValue
+    # The sample assigns no angle unit: IFC's default, radians.
+    assert turn.is_a("IfcPlaneAngleMeasure")
+    assert abs(turn.wrappedValue) == pytest.approx(math.radians(2.0), abs=math.radians(0.15))
+    assert "radians" in panel["RotationInPlane"].Description
+    for member in run.elements[0].members:
+        value = psets[member.name]["RotationInPlane"].NominalValue.wrappedValue
+        assert value == pytest.approx(turn.wrappedValue, abs=math.radians(0.3)), member.name
+
+
+def test_the_moved_stud_reads_25_mm_across_itself_not_x_and_y(checked_samples):
+    _, path, _ = checked_samples["rectangle_stud_25mm"]
+    psets, _ = psets_by_name(path)
+    stud = {name: prop.NominalValue for name, prop in psets["stud 2"].items()}
+    assert all(stud[n].is_a("IfcLengthMeasure") for n in ("OffsetAlong", "OffsetAcross"))
+    # Metres model: the stud was built 25 mm off its layout, along the rails.
+    assert abs(stud["OffsetAcross"].wrappedValue) == pytest.approx(0.025, abs=0.004)
+    assert abs(stud["OffsetAlong"].wrappedValue) < 0.003
+    assert abs(stud["OffsetNormal"].wrappedValue) < 0.003
+    # In the project's axes the same shift is spread over x and y (the frame is turned).
+    assert min(abs(stud["OffsetX"].wrappedValue), abs(stud["OffsetY"].wrappedValue)) > 0.005
+
+
+@pytest.mark.parametrize("sample", ["stud_wall_rotated_2deg", "rectangle_stud_25mm"])
+def test_every_property_has_a_description_and_figures_end_at_a_tenth_of_a_mm(
+    checked_samples, sample
+):
+    run, path, _ = checked_samples[sample]
+    psets, f = psets_by_name(path)
+    unit = ifcopenshell.util.unit.calculate_unit_scale(f)
+    for name, props in psets.items():
+        for prop in props.values():
+            assert prop.Description and prop.Description.endswith("."), (name, prop.Name)
+            value = prop.NominalValue
+            if value.is_a("IfcLengthMeasure"):
+                tenths = value.wrappedValue * unit / 1e-4
+                assert tenths == pytest.approx(round(tenths), abs=1e-6), (name, prop.Name)
+        assert "millimetres" in props["Tolerance"].Description or unit == 1.0
+    expected = {c.name: c.deviation.verdict for c in run.all_checks}
+    assert {n: p["Verdict"].NominalValue.wrappedValue for n, p in psets.items()} == expected
+
+
+def test_capture_source_is_the_file_name_and_the_sha256_of_its_bytes(checked_samples):
+    _, path, capture = checked_samples["rectangle_stud_25mm"]
+    psets, _ = psets_by_name(path)
+    expected = f"{capture.name} sha256:{digest(capture)}"
+    assert {p["CaptureSource"].NominalValue.wrappedValue for p in psets.values()} == {expected}
+
+
+@pytest.mark.parametrize("shift", [0.02004, 0.019996, 0.02])
+def test_rounding_never_changes_the_verdict_nor_contradicts_it(tmp_path, shift):
+    model = open_model(copy_model("stud_wall_mm.ifc", tmp_path))
+    check = frame_check(model, (shift, 0.0, 0.0))  # about 20 mm against 20 mm
+    out = write_deviations(model, [check], tmp_path / "c.ifc")
+    values, _ = pset_of(out, check.global_id)
+    within = values["WithinTolerance"].wrappedValue
+    assert within is (check.deviation.hausdorff <= check.deviation.tolerance)
+    # A reader who recomputes WithinTolerance from the written figures gets the same answer.
+    hausdorff, tolerance = (
+        values["HausdorffDistance"].wrappedValue,
+        values["Tolerance"].wrappedValue,
+    )
+    assert (hausdorff <= tolerance) is within
+    assert hausdorff == pytest.approx(1000 * check.deviation.hausdorff, abs=0.1 + 1e-9)
+
+
+def test_degrees_and_inches_of_a_real_export_and_no_stale_turn_after_a_second_check(tmp_path):
+    # bSI's elemented wall case: inches and a conversion-based degree.
+    source = copy_model(str(shared_data("ifc/bSI43_wall-elemented-case.ifc")), tmp_path)
+    model = open_model(source)
+    wall = frame_of(model)
+    turned = Deviation(
+        0.0123456,
+        0.01,
+        0.01,
+        np.array([0.01, 0.0, 0.0]),
+        0.02,
+        0.0015,
+        4,
+        "scan.npz",
+        "FrameVision",
+        WHEN,
+        offset_local=np.array([0.0254, -0.00127, 0.0]),
+        rotation_in_plane=math.radians(2.0),
+    )
+    check = ElementCheck(
+        wall.GlobalId, wall.is_a(), wall.Name, turned, np.zeros((4, 3)), np.zeros((4, 3))
+    )
+    first = write_deviations(model, [check], tmp_path / "first.ifc")
+    values, _ = pset_of(first, wall.GlobalId)
+    assert values["RotationInPlane"].wrappedValue == pytest.approx(2.0, abs=1e-9)
+    assert values["OffsetAlong"].wrappedValue == pytest.approx(1.0, abs=1e-9)
+    assert values["OffsetAcross"].wrappedValue == pytest.approx(-0.05, abs=1e-9)
+    assert values["HausdorffDistance"].wrappedValue == pytest.approx(
+        0.486, abs=1e-9
+    )  # 0.001 in resolves 0.1 mm
+    back = read_deviation(open_model(first), wall.GlobalId)
+    assert back["RotationInPlane"] == pytest.approx(math.radians(2.0), abs=1e-9)
+
+    again = open_model(first)
+    plain = dataclasses.replace(turned, offset_local=None, rotation_in_plane=None)
+    second = write_deviations(
+        again,
+        [dataclasses.replace(check, deviation=plain)],
+        tmp_path / "second.ifc",
+        inputs=(first,),
+    )
+    values, _ = pset_of(second, wall.GlobalId)
+    assert "RotationInPlane" not in values and "OffsetAlong" not in values
+    assert values["HausdorffDistance"].wrappedValue == pytest.approx(
+        0.486, abs=1e-9
+    )  # 0.001 in resolves 0.1 mm

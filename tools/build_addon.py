@@ -52,6 +52,9 @@ PLATFORMS = {
 }
 #: Blender ships these; bundling them would shadow its own.
 SHIPPED = ("numpy",)
+#: Dependencies only ``fv batch`` uses (a cluster, a terminal progress bar, YAML manifests):
+#: the add-on never imports them, so they stay out of its zip.
+NOT_IN_ADDON = ("dask", "tqdm", "pyyaml")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,7 +86,9 @@ def build(out: Path, *, platform: str = "linux-x64", deps: bool = True) -> Path:
         _pip("wheel", str(source), "--no-deps", "-w", str(wheels))
         if deps:
             _download(
-                wheels, [d for d in project["dependencies"] if _name(d) not in SHIPPED], platform
+                wheels,
+                [d for d in project["dependencies"] if _name(d) not in (*SHIPPED, *NOT_IN_ADDON)],
+                platform,
             )
         for shipped in SHIPPED:
             for wheel in wheels.glob(f"{shipped}-*.whl"):

@@ -26,7 +26,8 @@ from fv_vision.errors import FvError
 
 __all__ = ["main", "build_parser", "SUBCOMMANDS"]
 
-#: Subcommand modules, in the order ``fv --help`` lists them.
+#: Subcommands as typed, in the order ``fv --help`` lists them; each one's module is its name
+#: with ``_`` for ``-`` (``export-cloud`` is ``export_cloud.py``).
 SUBCOMMANDS = (
     "demo",
     "check",
@@ -37,6 +38,8 @@ SUBCOMMANDS = (
     "register",
     "points",
     "targets",
+    "export-cloud",
+    "batch",
 )
 
 EXIT_BAD_INPUT = 2
@@ -49,11 +52,12 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         prog="fv",
         description="FrameVision: measure timber framing with a depth camera and check it "
         "against the IFC plan.",
+        formatter_class=_HelpFormatter,
     )
     parser.add_argument("--verbose", action="store_true", help="show tracebacks and details")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMANDS:
-        module = importlib.import_module(f"{__name__}.{name}")
+        module = importlib.import_module(f"{__name__}.{name.replace('-', '_')}")
         if argv is None or name == chosen:
             module.add_parser(subparsers)
         else:
@@ -67,6 +71,18 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
             help="show tracebacks and details",
         )
     return parser
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Aligns the subcommands' help counting their indent, which argparse leaves out: a name
+    of more than 10 characters (``export-cloud``) would push its help onto the next line."""
+
+    def add_argument(self, action: argparse.Action) -> None:
+        super().add_argument(action)
+        if action.help is not argparse.SUPPRESS:
+            for sub in self._iter_indented_subactions(action):
+                width = len(self._format_action_invocation(sub)) + self._current_indent
+                self._action_max_length = max(self._action_max_length, width)
 
 
 def _command_in(argv: list[str]) -> str | None:

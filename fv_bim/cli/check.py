@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ._args import add_out_option, add_sensor_options, parse_seed
+from .targets import add_check_options as add_target_options
 
 HELP = "check frames in a capture against the plan and write the deviation into a new IFC"
 
@@ -54,6 +55,19 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--report", metavar="R.json", help="write the JSON report")
     parser.add_argument("--html", metavar="R.html", help="write the HTML report")
     parser.add_argument(
+        "--bcf",
+        metavar="R.bcf",
+        help="write a BCF topic for each element beyond the tolerance or inconclusive, with "
+        "the capture camera's viewpoint and a snapshot (see docs/bcf.md)",
+    )
+    parser.add_argument(
+        "--bcf-version",
+        choices=("2.1", "3.0"),
+        default="2.1",
+        help="BCF version of --bcf: 2.1 (default; Solibri, BIMcollab) or 3.0",
+    )
+    add_target_options(parser)
+    parser.add_argument(
         "--inconclusive",
         choices=("fail", "pass"),
         default="fail",
@@ -77,11 +91,14 @@ def run(args: argparse.Namespace) -> int:
     )
     from ..report import format_run
     from ..writeback import check_ifc_path
+    from .targets import check_targets_request
 
     tolerance = check_tolerance(parse_length(args.tolerance), name="--tolerance")
     seeds = [parse_seed(text) for text in args.seed or ()]
     inputs = tuple(p for p in (args.model, args.capture, args.stakes, args.obs) if p)
-    outputs = [p for p in (args.out, args.report, args.html) if p]
+    inputs += (args.robot_base,) if args.robot_base else ()
+    targets_frame, robot_base = check_targets_request(args)
+    outputs = [p for p in (args.out, args.report, args.html, args.bcf, args.targets) if p]
     check_output_paths(outputs, inputs=inputs)
     check_ifc_path(args.out, inputs=inputs)
     model, run_ = check_files(
@@ -96,7 +113,19 @@ def run(args: argparse.Namespace) -> int:
         similarity=args.similarity,
         sensor=args.sensor,
     )
-    write_outputs(model, run_, out=args.out, report=args.report, html=args.html, inputs=inputs)
+    write_outputs(
+        model,
+        run_,
+        out=args.out,
+        report=args.report,
+        html=args.html,
+        bcf=args.bcf,
+        bcf_version=args.bcf_version,
+        targets=args.targets,
+        targets_frame=targets_frame,
+        robot_base=robot_base,
+        inputs=inputs,
+    )
     print(format_run(run_))
     written = ", ".join(outputs)
     print(f"wrote {written}")

@@ -31,7 +31,8 @@ def add_parser(subparsers) -> None:
         help=HELP,
         description="Points along each member's centre line on the side of a frame a camera "
         "sees, spaced at most SPACING apart and EDGE in from the member's ends; printed in "
-        "metres (project frame, or the frame a --transform maps to the project).",
+        "metres (project frame, or the camera or robot frame a --transform maps to the "
+        "project). These are the planned targets; fv check --targets gives the as-built ones.",
     )
     parser.add_argument("model", help="the plan IFC file")
     parser.add_argument(
@@ -57,9 +58,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--transform",
         metavar="T.json",
-        help="4x4 output->project transform (fv register's camera->project JSON or "
-        "a plain 4x4 list); targets are given in the output frame",
+        help="4x4 output->project transform: fv register's transform JSON (camera->project, "
+        "frame camera) or a plain 4x4 list (robot base->project, frame robot); targets are "
+        "given in that frame",
     )
+    add_frame_option(parser, "--frame")
     parser.add_argument(
         "--toward",
         metavar="X,Y,Z",
@@ -71,7 +74,8 @@ def add_parser(subparsers) -> None:
     output.add_argument(
         "--csv",
         metavar="OUT",
-        help="write one row per target: element,member,name,face,index,x,y,z",
+        help="write one row per target: element,member,name,face,index,x,y,z (metres), "
+        "approach_x..z, axis_x..z (unit vectors), source (docs/targets.md)",
     )
     parser.set_defaults(func=run)
 
@@ -80,7 +84,6 @@ def run(args: argparse.Namespace) -> int:
     from fv_vision.output import check_output_path, write_json, write_text
 
     from ..model import open_model
-    from ..register import read_transform
     from ..targets import target_points, targets_csv, targets_json
 
     if not args.spacing > 0:
@@ -92,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.json or args.csv
     if out:
         check_output_path(out, inputs=inputs)
-    transform = read_transform(args.transform).matrix if args.transform else None
+    transform, frame = read_frame(args.transform, args.frame, option="--frame")
     model = open_model(args.model)
     targets = target_points(
         model,
@@ -101,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         edge=args.edge,
         toward=toward,
         transform=transform,
+        frame=frame,
     )
     print(format_targets(model.path.name, targets))
     if args.json:
@@ -110,9 +114,83 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_frame_option(parser, option: str) -> None:
+    """The option naming the frame of a transform's output (``fv targets --frame``)."""
+    parser.add_argument(
+        option,
+        choices=("camera", "robot"),
+        help="the frame --transform maps to the project: camera or robot (default: camera "
+        "for a transform JSON object, robot for a plain 4x4 list)",
+    )
+
+
+def read_frame(path, frame: str | None, *, option: str):
+    """(4x4 output -> project or None, frame name) from a transform file and a frame option:
+    a transform JSON object (``fv register``'s) is the camera's, a plain 4x4 list the
+    robot base's, unless ``frame`` says which."""
+    import json
+    from pathlib import Path
+
+    from ..register import read_transform
+
+    if path is None:
+        if frame is not None:
+            raise FvError(
+                f"{option} {frame} needs --transform T.json, the {frame} -> project matrix."
+            )
+        return None, "project"
+    matrix = read_transform(path).matrix
+    if frame is None:
+        try:
+            plain = isinstance(json.loads(Path(path).read_text(encoding="utf-8")), list)
+        except (OSError, ValueError):
+            plain = False
+        frame = "robot" if plain else "camera"
+    return matrix, frame
+
+
+def add_check_options(parser) -> None:
+    """``fv check``'s options for the as-built targets."""
+    parser.add_argument(
+        "--targets",
+        metavar="T.json",
+        help="write as-built robot targets (each measured member's centre line on its measured "
+        "face; docs/targets.md)",
+    )
+    parser.add_argument(
+        "--targets-frame",
+        choices=("project", "camera", "robot"),
+        help="frame of --targets: project (default), camera (this check's registration) or "
+        "robot (needs --robot-base)",
+    )
+    parser.add_argument(
+        "--robot-base",
+        metavar="B.json",
+        help='the robot base -> project 4x4 (a plain list or {"matrix": ...}) for '
+        "--targets-frame robot (the default frame when given)",
+    )
+
+
+def check_targets_request(args) -> tuple[str, object]:
+    """``fv check``'s targets frame and the robot base -> project matrix (or None), read and
+    checked before the check runs; :class:`FvError` when the options do not fit together."""
+    from ..register import read_transform
+
+    frame = args.targets_frame or ("robot" if args.robot_base else "project")
+    if not args.targets and (args.targets_frame or args.robot_base):
+        raise FvError("--targets-frame and --robot-base need --targets T.json to write to.")
+    if frame == "robot" and not args.robot_base:
+        raise FvError(
+            "--targets-frame robot needs --robot-base B.json, the robot base -> project 4x4."
+        )
+    if frame != "robot" and args.robot_base:
+        raise FvError(f"--robot-base is for --targets-frame robot, not {frame}.")
+    return frame, read_transform(args.robot_base).matrix if args.robot_base else None
+
+
 def format_targets(source: str, targets: Targets) -> str:
     """The table ``fv targets`` prints: one line per target, metres, output frame."""
-    frame = "project frame" if targets.frame == "project" else "frame of --transform"
+    frame = f"{targets.frame} frame"
     lines = [f"{'member':<22} {'name':<14} {'index':>5} {'x m':>11} {'y m':>11} {'z m':>11}"]
     for point in targets.points:
         x, y, z = (_tidy(v) for v in point.position)
