@@ -102,9 +102,10 @@ BORDER = 1
 #: Pixels left out at each end of an edge, where the neighbouring edge's pixels and the
 #: cleaning's rounding of the corner lie.
 END_TRIM = 4.0
-#: Pixels either side of a fitted edge searched for a crease (:func:`_creep`), the least
-#: creep corrected, the depth (metres) behind the plane beyond which a pixel is on another
-#: surface, not the side face, and the least rise (metres) that is a ramp.
+#: Pixels either side of a fitted edge searched for a crease (:func:`_creep`), how far
+#: inside the boundary pixels' centres a crease may lie (pixels), the depth (metres) behind
+#: the plane beyond which a pixel is on another surface, not the side face, and the least
+#: rise (metres) that is a ramp.
 CREEP_REACH = 10.0
 CREEP_MIN = 0.5
 CREEP_CAP = 0.25
@@ -449,9 +450,13 @@ def _creep(depth, plane, intrinsics, centre, fitted, normal, lo, hi, start, dire
     plate's underside through an opening, a stud's side seen from an angle): the side face's
     first pixels lie within the depth noise of the plane, so the growth takes them. Across
     the edge the depth behind the plane, the median along the edge, is flat and then rises
-    along the side face; the ramp's line, fitted clear of its foot (which the filters round),
-    meets the flat level at the crease. None when there is no ramp (a depth step) or the
-    region stops within a pixel of the crease."""
+    along the side face. A side face square to the plane (a board's) rises at a rate the
+    geometry gives (:func:`_side_slope`), so each of its samples past the level places the
+    crease, at the sample's own offset (the pixel it rounded to, not the offset it was taken
+    for); their median is the crease. Negative when the crease lies beyond the boundary
+    pixels' centres. None when there is no ramp (a depth step), the side face is hidden, or
+    the crease lies :data:`CREEP_MIN` or more inside the boundary (the region stopped short
+    of it: the outline's edge model places that edge)."""
     along = (centre - start) @ direction
     steps = np.arange(lo, hi + 1e-9, 1.0) - along
     offsets = np.arange(-CREEP_REACH, CREEP_REACH + 1e-9, 1.0)
@@ -480,18 +485,42 @@ def _creep(depth, plane, intrinsics, centre, fitted, normal, lo, hi, start, dire
     first = next((i for i in np.flatnonzero(offsets >= -3) if profile[i] > flat + rise), None)
     if first is None:
         return None
-    ramp = []
+    slope = _side_slope(intrinsics, plane, centre, normal)
+    if slope is None:
+        return None
+    # A side face rises a slope a pixel, twice that where the filters and noise steepen it:
+    # a steeper step is a depth step onto another surface behind, no side face.
+    steepest = 2.0 * slope + rise
+    if not profile[first] - profile[first - 1] <= steepest:
+        return None
+    ramp = [first]
     for i in range(first + 1, min(first + 6, len(offsets))):
-        if not np.isfinite(profile[i]) or profile[i] <= profile[i - 1]:
+        step = profile[i] - profile[i - 1]
+        if not np.isfinite(profile[i]) or not 0 < step <= steepest:
             break
         ramp.append(i)
-    if len(ramp) < 3:
+    # Each sample's own offset: the pixel it rounded to, not the offset it was taken for.
+    across = (np.stack([u, v], axis=-1) - centre) @ normal
+    estimates = across[:, ramp] - (behind[:, ramp] - flat) / slope
+    crease = float(np.nanmedian(estimates))
+    return -crease if -CREEP_REACH / 2 < crease < CREEP_MIN else None
+
+
+def _side_slope(intrinsics, plane, centre, normal) -> float | None:
+    """Metres behind the plane per pixel outward, along a side face square to the plane at
+    the edge through pixel ``centre`` (a board's side): None when such a face is hidden."""
+    plane_normal, d = plane
+    ray = intrinsics.rays(np.array([centre[0]]), np.array([centre[1]]))[0]
+    foot = ray * (-d / float(ray @ plane_normal))
+    back = plane_normal if plane_normal @ foot > 0 else -plane_normal
+    step = 0.01 * back  # a centimetre back: the rate at the crease, where it is used
+    pixels = intrinsics.project(np.array([foot, foot + step]))
+    outward = float((pixels[1] - pixels[0]) @ normal)
+    if outward <= 0.01:
         return None
-    slope, intercept = np.polyfit(offsets[ramp], profile[ramp], 1)
-    if slope <= 0:
-        return None
-    crease = (flat - intercept) / slope
-    return -crease if -CREEP_REACH / 2 < crease < -CREEP_MIN else None
+    far = intrinsics.rays(np.array([pixels[1][0]]), np.array([pixels[1][1]]))[0]
+    behind = float((foot + step)[2] - (-d / float(far @ plane_normal)) * far[2])
+    return behind / outward if behind > 0 else None
 
 
 def _support(points: np.ndarray, start, direction, lo: float, hi: float) -> float:

@@ -130,3 +130,60 @@ def test_the_seen_side_is_the_one_not_hidden_behind_another_sheet(camera_y):
     groups = group_faces(faces)
     chosen = groups[visible_side(groups, seen_from=np.array([1.0, camera_y, 1.0]))]
     assert chosen.members == (("front sheet",) if camera_y < 0 else ("back sheet",))
+
+
+def _rotated_box(half, centre, degrees: float) -> np.ndarray:
+    """A rectangle (half sizes (2,)) on z = DEPTH turned ``degrees`` in its plane, metres,
+    camera frame."""
+    turn = np.radians(degrees)
+    axes = np.array([[np.cos(turn), np.sin(turn)], [-np.sin(turn), np.cos(turn)]])
+    corners = np.array([[-1, -1], [-1, 1], [1, 1], [1, -1]], float) * half @ axes + centre
+    return np.column_stack([corners, np.full(4, DEPTH)])
+
+
+def _frame_with_a_deep_hole(outer, hole, board_depth: float) -> np.ndarray:
+    """Depth (H, W) metres of the plane z = DEPTH inside ``outer`` less ``hole``, ray-cast at
+    the pixel centres: through the hole the rays meet the boards' side faces (square to the
+    plane, ``board_depth`` deep) or a wall 1 m behind."""
+    rays = np.stack([(U - CAM.ppx) / CAM.fx, (V - CAM.ppy) / CAM.fy], axis=-1)
+    front = rays * DEPTH
+
+    def inside(loop, xy):
+        ring = loop[:, :2]
+        edges = np.roll(ring, -1, axis=0) - ring
+        cross = edges[:, 0] * (xy[..., None, 1] - ring[:, 1]) - edges[:, 1] * (
+            xy[..., None, 0] - ring[:, 0]
+        )
+        return np.all(cross > 0, axis=-1) | np.all(cross < 0, axis=-1)
+
+    depth = np.full(U.shape, DEPTH + 1.0)
+    depth[inside(outer, front) & ~inside(hole, front)] = DEPTH
+    ring = hole[:, :2]
+    middle = ring.mean(axis=0)
+    for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True):
+        normal = np.array([b[1] - a[1], a[0] - b[0]])
+        normal *= np.sign(normal @ (middle - a))  # into the hole
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = (normal @ a) / (rays @ normal)
+        point = rays * z[..., None]
+        along = (point - a) @ (b - a) / ((b - a) @ (b - a))
+        hit = (z > DEPTH) & (z < DEPTH + board_depth) & (along >= 0) & (along <= 1)
+        hit &= inside(hole, front)
+        depth[hit] = np.minimum(depth[hit], z[hit])
+    return depth
+
+
+def test_a_side_face_seen_through_an_opening_does_not_move_the_edge_onto_it():
+    # A hole far right of the camera's axis: its right edge is an 89 mm deep board whose side
+    # faces the camera over ~3 px; the growth takes the side face's first 20 mm.
+    outer = _rotated_box((0.55, 0.55), (0.2, 0.0), 0.0)
+    hole = _rotated_box((0.12, 0.4), (0.45, 0.0), 3.0)[::-1]
+    depth = _frame_with_a_deep_hole(outer, hole, 0.089)
+    mask = np.abs(depth - DEPTH) < 0.02
+    face = measure(mask, [outer, hole], depth=depth)
+    assert face.matched.all()
+    error = face.measured_loops[1] - hole
+    # The right edge's corners (x ≈ 0.57 m, whose side face is seen): across it (x) within a
+    # fifth of a pixel (2 mm at 1.5 m); crept onto the side face, the region reaches ~7 mm out.
+    right = hole[:, 0] > 0.45
+    np.testing.assert_allclose(error[right, 0], 0.0, atol=0.002)
