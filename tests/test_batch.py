@@ -196,3 +196,13 @@ def test_cli_exit_statuses_and_outputs(day, capsys):
     assert cli.main(["batch", str(bad), "--out", str(folder / "bad.ifc")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "field 'captures'" in err[0]
+
+
+def test_the_bundled_sample_manifest_checks_the_square_frame_with_its_tags(tmp_path, capsys):
+    from conftest import SAMPLE_MODELS
+
+    out = tmp_path / "checked.ifc"
+    args = ["batch", str(SAMPLE_MODELS / "square_day.yaml"), "--out", str(out), "--quiet"]
+    assert cli.main(args) == 0, capsys.readouterr().err
+    frame = read_deviation(open_model(out), "2wm$rOUkDVYxf97ugwTJKF")
+    assert frame["Verdict"] == "PASS" and frame["HausdorffDistance"] < 0.02
