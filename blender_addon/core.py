@@ -380,7 +380,13 @@ def save_ifc(session: Session, plan: Plan, path: str | os.PathLike, *, inputs: t
             f"{path}: is Bonsai's open project; save it with Bonsai's own Save, and give Save "
             "IFC As a new file."
         )
-    return session.save_ifc(path, inputs=(*inputs, *([project] if project else [])))
+    return session.save_ifc(path, inputs=_guarded(plan, inputs))
+
+
+def _guarded(plan: Plan, inputs: tuple, *extra) -> tuple:
+    """What an export may not write over: the panel's ``inputs``, the plan's own file and any
+    ``extra`` file the export reads."""
+    return (*inputs, *(p for p in (plan.get_path(), *extra) if p))
 
 
 def export_bcf(
@@ -405,7 +411,7 @@ def export_bcf(
         intrinsics=session.capture.intrinsics if session.capture is not None else None,
         version=version,
         ifc_name=Path(project).name if project else None,
-        inputs=(*inputs, *([project] if project else [])),
+        inputs=_guarded(plan, inputs),
     )
 
 
@@ -434,8 +440,7 @@ def export_as_built_targets(
     session.need("run")
     if frame == "robot" and not robot_base:
         raise FvError("the robot frame needs the robot base file (robot base -> project 4x4).")
-    project = plan.get_path()
-    guarded = (*inputs, *([project] if project else []), *([robot_base] if robot_base else []))
+    guarded = _guarded(plan, inputs, robot_base)
     check_output_path(path, inputs=guarded)  # before reading the base, not after
     run = session.run
     base = read_transform(robot_base).matrix if frame == "robot" else None
@@ -463,8 +468,7 @@ def export_cloud(
     from fv_vision.cloud_write import check_cloud_path, write_cloud
 
     session.need("registration")
-    project = plan.get_path()
-    guarded = (*inputs, *([project] if project else []))
+    guarded = _guarded(plan, inputs)
     check_cloud_path(path, inputs=guarded)  # before the work, not after it
     mask = _measured_regions(session) if regions else None
     cloud = capture_cloud(
@@ -805,30 +809,15 @@ def cloud_points(capture, depth, registration, *, max_points: int = CLOUD_POINTS
 
 def stake_points(session: Session) -> tuple[list[str], np.ndarray, np.ndarray]:
     """The registered stakes: (names, surveyed, observed), each (N, 3) float64, metres, project
-    frame, for the stakes both surveyed and observed. ``surveyed`` is the stakes CSV (or the
-    model's stake annotations) the registration used; ``observed`` is each observation carried
-    through the registration (a pixel read on the filtered depth, ``fv_bim.stakes.observe``), so
-    the distance between the two is the stake's residual."""
-    from fv_bim.georef import stakes_from_model
-    from fv_bim.stakes import observe, read_observations, read_stakes
-    from fv_vision.camera import sensor_for_device
-
+    frame, for the stakes both surveyed and observed. ``surveyed`` is what the registration
+    fitted to (the stakes CSV or the model's stake annotations); ``observed`` is each stake as
+    the capture saw it (a pixel with its depth, or a tag's point) carried through the
+    registration, so the distance between the two is the stake's residual."""
     session.need("registration")
-    stakes, crs, observations = session.stakes_used
-    surveyed = (
-        read_stakes(stakes, crs=crs, model=session.model)
-        if stakes
-        else stakes_from_model(session.model)
-    )
-    seen = observe(
-        read_observations(observations),
-        session.depth,
-        session.capture.intrinsics,
-        sensor=sensor_for_device(session.capture.device),
-    )
-    names = [name for name in surveyed if name in seen]
-    observed = session.registration.to_project(_stack([seen[name] for name in names]))
-    return names, _stack([surveyed[name] for name in names]), observed
+    stakes = session.registration.stakes
+    names = list(stakes)
+    observed = session.registration.to_project(_stack([stakes[n][0] for n in names]))
+    return names, _stack([stakes[n][1] for n in names]), observed
 
 
 def _stack(arrays) -> np.ndarray:
@@ -846,7 +835,6 @@ class Session:
     camera → project; run : the last :class:`fv_bim.results.CheckRun`; traced, targets : the
     last planned points (``ElementPoints``, ``Targets``).
 
-    stakes_used : (stakes CSV or None, its frame, observations CSV) of the registration;
     checked_plan : what the run measured against (:func:`plan_snapshot`; None for a run made
     elsewhere); run_token : names the run, so the panel can tell whether what it lists is it.
     """
@@ -858,7 +846,6 @@ class Session:
     run: object = None
     traced: list = dataclasses.field(default_factory=list)
     targets: list = dataclasses.field(default_factory=list)
-    stakes_used: tuple = (None, "project", None)
     checked_plan: dict | None = None
     run_token: str = ""
 
@@ -905,7 +892,6 @@ class Session:
             depth=self.depth,
             similarity=similarity,
         )
-        self.stakes_used = (stakes, crs, observations)
         self.forget_run()
         return self.registration
 

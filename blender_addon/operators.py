@@ -64,6 +64,18 @@ def _why_not(cls, reason: str | None) -> bool:
     return True
 
 
+def _inputs(props) -> tuple[str, ...]:
+    """The panel's input files (plan, capture, stakes, observations), none of which an export
+    may write over."""
+    paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
+    return tuple(_path(p) for p in paths if p)
+
+
+def _needs_check(cls, context) -> bool:
+    """``poll`` of the operators that work on the last check's results."""
+    return _why_not(cls, None if _session(context).run is not None else "Run Check first.")
+
+
 def _path(text: str) -> str:
     return bpy.path.abspath(text) if text else ""
 
@@ -257,7 +269,7 @@ class FV_OT_write_deviation(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _why_not(cls, None if _session(context).run is not None else "Run Check first.")
+        return _needs_check(cls, context)
 
     def execute(self, context):
         def action():
@@ -289,11 +301,8 @@ class FV_OT_save_ifc(bpy.types.Operator, ExportHelper):
         props = _props(context)
 
         def action():
-            paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
             sess, plan = _follow(context)
-            out = core.save_ifc(
-                sess, plan, self.filepath, inputs=tuple(_path(p) for p in paths if p)
-            )
+            out = core.save_ifc(sess, plan, self.filepath, inputs=_inputs(props))
             return f"saved {out}."
 
         return _attempt(self, action)
@@ -318,20 +327,19 @@ class FV_OT_export_bcf(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        return _why_not(cls, None if _session(context).run is not None else "Run Check first.")
+        return _needs_check(cls, context)
 
     def execute(self, context):
         props = _props(context)
 
         def action():
-            paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
             sess, plan = _follow(context)
             topics = core.export_bcf(
                 sess,
                 plan,
                 self.filepath,
                 version=self.version,
-                inputs=tuple(_path(p) for p in paths if p),
+                inputs=_inputs(props),
             )
             count = f"{len(topics)} BCF {self.version} topic" + ("" if len(topics) == 1 else "s")
             return f"wrote {count} to {self.filepath}."
@@ -365,13 +373,12 @@ class FV_OT_export_as_built_targets(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        return _why_not(cls, None if _session(context).run is not None else "Run Check first.")
+        return _needs_check(cls, context)
 
     def execute(self, context):
         props = _props(context)
 
         def action():
-            paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
             sess, plan = _follow(context)
             aims = core.export_as_built_targets(
                 sess,
@@ -379,7 +386,7 @@ class FV_OT_export_as_built_targets(bpy.types.Operator, ExportHelper):
                 self.filepath,
                 frame=self.frame,
                 robot_base=_path(self.robot_base) or None,
-                inputs=tuple(_path(p) for p in paths if p),
+                inputs=_inputs(props),
             )
             measured = sum(p.source == "measured" for p in aims.points)
             return (
@@ -413,14 +420,13 @@ class FV_OT_export_cloud(bpy.types.Operator, ExportHelper):
         props = _props(context)
 
         def action():
-            paths = (props.model_path, props.capture_path, props.stakes_path, props.obs_path)
             sess, plan = _follow(context)
             cloud = core.export_cloud(
                 sess,
                 plan,
                 self.filepath,
                 regions=self.regions,
-                inputs=tuple(_path(p) for p in paths if p),
+                inputs=_inputs(props),
             )
             kept = " in the checked regions" if self.regions else ""
             return f"wrote {len(cloud)} points{kept}, project frame, metres, to {self.filepath}."

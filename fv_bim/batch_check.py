@@ -24,7 +24,6 @@ import dataclasses
 import os
 import time
 import warnings
-from pathlib import Path
 
 from fv_vision.errors import FvError
 
@@ -73,27 +72,11 @@ def check_task(task: CaptureTask) -> dict:
 
 
 def _check(task: CaptureTask) -> dict:
-    from fv_vision.capture import load_capture
-    from fv_vision.filters import filter_capture
-    from fv_vision.noise import noise_model
-
-    from .check import check_capture
-    from .register import register_capture
+    from .check import check_capture, prepare_capture
 
     model = _model(task.model)
-    if not Path(task.capture).exists():
-        raise FvError(f"{task.capture}: the capture does not exist.")
-    capture = load_capture(task.capture)
-    sensor, _ = noise_model(capture)
-    depth = filter_capture(capture, sensor=sensor)
-    registration = register_capture(
-        model,
-        capture,
-        depth=depth,
-        obs_path=task.obs,
-        stakes_path=task.stakes,
-        sensor=sensor,
-    )
+    ready = prepare_capture(model, task.capture, obs_path=task.obs, stakes_path=task.stakes)
+    capture, depth, registration = ready.capture, ready.depth, ready.registration
     if task.elements is None:
         wanted, skipped = seen_elements(model, capture.intrinsics, registration), []
     else:
@@ -103,7 +86,7 @@ def _check(task: CaptureTask) -> dict:
             f"none of the model's frames is in view with {MIN_SEEN_PIXELS} pixels or more."
         )
         raise FvError(f"{task.name}: no element to check: {why}")
-    common = {"tolerance": task.tolerance, "depth": depth, "sensor": sensor}
+    common = {"tolerance": task.tolerance, "depth": depth, "sensor": ready.sensor}
     try:
         runs = [check_capture(model, capture, registration, elements=wanted, **common)]
     except FvError:  # find the element that cannot be checked; check the others
@@ -189,13 +172,11 @@ def _entries(run) -> list[dict]:
 
 def _html(runs, task: CaptureTask) -> str:
     """The capture's own report: one page for all its elements."""
-    import dataclasses as dc
-
     from .report_html import render_html
 
     run = runs[0]
     if len(runs) > 1:
-        run = dc.replace(run, elements=tuple(e for r in runs for e in r.elements))
+        run = dataclasses.replace(run, elements=tuple(e for r in runs for e in r.elements))
     inputs = tuple(p for p in (task.stakes, task.obs) if p)
     return render_html(run, inputs=inputs)
 

@@ -16,6 +16,7 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from .report_html import VERDICT_COLORS
 from .results import VERDICTS
 
 if TYPE_CHECKING:
@@ -25,12 +26,6 @@ __all__ = ["batch_report", "render_index", "BATCH_REPORT_VERSION"]
 
 #: The version of the batch report's layout (docs/batch.md).
 BATCH_REPORT_VERSION = 1
-_COLOURS = {
-    "PASS": "#1a7f37",
-    "FAIL": "#cf222e",
-    "INCONCLUSIVE": "#9a6700",
-    "NOT_MEASURED": "#57606a",
-}
 
 
 def batch_report(result: BatchResult) -> dict:
@@ -146,7 +141,9 @@ flagged, and the element keeps its worst view's figures.</small></p>
 def _element_row(element, reports: dict, names: dict) -> str:
     dev = element.deviation
     verdict = dev.verdict
-    badge = f'<span class="verdict" style="background:{_COLOURS[verdict]}">{_e(verdict)}</span>'
+    badge = (
+        f'<span class="verdict" style="background:{VERDICT_COLORS[verdict]}">{_e(verdict)}</span>'
+    )
     label = _e(element.name or element.global_id)
     title = _e(element.global_id)
     measured = dev.measured

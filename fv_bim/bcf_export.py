@@ -56,6 +56,7 @@ from fv_vision.errors import FvError, OutputError
 from fv_vision.output import atomic_path
 from fv_vision.overlay import colorize_depth
 
+from .report_html import VERDICT_COLORS as REPORT_COLORS
 from .results import VERDICTS, CheckRun, ElementCheck, Registration, deviation_state
 
 __all__ = [
@@ -77,12 +78,7 @@ BCF_VERSIONS = ("2.1", "3.0")
 TOPIC_VERDICTS = ("FAIL", "INCONCLUSIVE")
 #: A component's colour in the viewpoint by its verdict (RRGGBB, as BCF writes colours): the
 #: HTML report's green, red and amber, grey for an element not measured.
-VERDICT_COLORS = {
-    "PASS": "1A7F37",
-    "FAIL": "C62828",
-    "INCONCLUSIVE": "B26A00",
-    "NOT_MEASURED": "6B7280",
-}
+VERDICT_COLORS = {verdict: c.lstrip("#").upper() for verdict, c in REPORT_COLORS.items()}
 #: The one viewpoint's and its snapshot's names in a topic's folder (BIMcollab reads a 2.1
 #: topic's viewpoint from ``viewpoint.bcfv`` only).
 VIEWPOINT_FILE = "viewpoint.bcfv"

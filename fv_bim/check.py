@@ -68,6 +68,8 @@ from .writeback import capture_source
 __all__ = [
     "check_capture",
     "check_files",
+    "prepare_capture",
+    "PreparedCapture",
     "write_outputs",
     "check_tolerance",
     "DEFAULT_TOLERANCE",
@@ -176,15 +178,62 @@ def check_files(
     (``--sensor``). Nothing is written; returns the model (to write the deviations into) and
     the run.
     """
-    from fv_vision.capture import load_capture
-
     from .model import open_model
-    from .register import register_capture
 
     tolerance = check_tolerance(tolerance)
     model = open_model(model_path)
     for global_id in elements:  # a mistyped GlobalId is told before the slow steps
         model.by_guid(global_id)
+    ready = prepare_capture(
+        model,
+        capture_path,
+        obs_path=obs_path,
+        stakes_path=stakes_path,
+        stakes_crs=stakes_crs,
+        similarity=similarity,
+        sensor=sensor,
+    )
+    run = check_capture(
+        model,
+        ready.capture,
+        ready.registration,
+        elements=elements,
+        seeds=seeds,
+        tolerance=tolerance,
+        depth=ready.depth,
+        sensor=ready.sensor,
+    )
+    return model, dataclasses.replace(run, noise=ready.noise)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PreparedCapture:
+    """A capture loaded, filtered and registered, ready to check elements on: ``depth`` (H, W)
+    float64 metres, NaN = no data; ``sensor`` the noise model and ``noise`` why (a sentence)."""
+
+    capture: Capture
+    depth: np.ndarray
+    sensor: NoiseModel
+    noise: str
+    registration: Registration
+
+
+def prepare_capture(
+    model: Model,
+    capture_path,
+    *,
+    obs_path=None,
+    stakes_path=None,
+    stakes_crs: str = "project",
+    similarity: bool = False,
+    sensor: str | None = None,
+) -> PreparedCapture:
+    """Load a capture, filter it with its noise model and register it with the stakes, as
+    :func:`check_files` does before checking (stakes and observations as it takes them)."""
+    from fv_vision.capture import load_capture
+
+    from .register import register_capture
+
     capture = load_capture(capture_path)
     model_of_noise, why = noise_model(capture, sensor=sensor)
     depth = filter_capture(capture, sensor=model_of_noise)
@@ -198,17 +247,7 @@ def check_files(
         similarity=similarity,
         sensor=model_of_noise,
     )
-    run = check_capture(
-        model,
-        capture,
-        registration,
-        elements=elements,
-        seeds=seeds,
-        tolerance=tolerance,
-        depth=depth,
-        sensor=model_of_noise,
-    )
-    return model, dataclasses.replace(run, noise=why)
+    return PreparedCapture(capture, depth, model_of_noise, why, registration)
 
 
 def write_outputs(

@@ -21,8 +21,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from fv_vision.camera import sensor_for_device
 from fv_vision.capture import Capture
 from fv_vision.errors import FvWarning, StakeError
+from fv_vision.filters import spatial_filter, temporal_filter
 from fv_vision.markers import Marker, find_markers, marker_point
 
 from .stakes import Observations
@@ -77,22 +79,30 @@ def marker_image(capture: Capture) -> tuple[np.ndarray, str]:
 
 
 def find_stakes(
-    capture: Capture, markers: Mapping[str, int], *, least: int = MIN_STAKES
+    capture: Capture, markers: Mapping[str, int] | None, *, least: int = MIN_STAKES
 ) -> FoundStakes:
-    """The stakes whose ``markers`` (stake name -> AprilTag 36h11 id) the capture shows.
+    """The stakes whose ``markers`` (stake name -> AprilTag 36h11 id) the capture shows; with
+    ``markers`` None, every tag it shows, each a stake named ``tag <id>``.
 
     Raises :class:`StakeError` when no stake has a marker, when the capture has no image to
     look in, when one tag is found twice, or when fewer than ``least`` stakes are found
     (three by default, what a registration takes).
     """
-    if not markers:
+    if markers is not None and not markers:
         raise StakeError(
             "no stake has a marker id (the stakes CSV's marker column); give an observations "
             "CSV (--obs), or the tags' ids in the stakes CSV."
         )
     image, kind = marker_image(capture)
-    by_id = {int(tag): name for name, tag in markers.items()}
     found = find_markers(image)
+    if markers is None:
+        if not found:
+            raise StakeError(
+                f"{capture.source or 'capture'}: no AprilTag 36h11 marker found in its {kind} "
+                "image."
+            )
+        markers = {f"tag {m.id}": m.id for m in found}
+    by_id = {int(tag): name for name, tag in markers.items()}
     named = {by_id[m.id]: m for m in found if m.id in by_id}
     missing = tuple(name for name in markers if name not in named)
     unknown = tuple(m.id for m in found if m.id not in by_id)
@@ -145,54 +155,28 @@ def sighting_depths(
 
 
 def marker_points(
-    capture: Capture, found: FoundStakes, *, sensor=None
+    capture: Capture, found: FoundStakes, *, sensor=None, depth: np.ndarray | None = None
 ) -> dict[str, tuple[np.ndarray, float]]:
     """Each found stake's 3D point and its sigma along the ray, as
     :func:`fv_vision.markers.marker_point` gives it on the filtered capture: name -> ((3,)
-    float64 metres, camera frame; metres). Only the depth round each tag is filtered (its
-    quad's box and a margin beyond the spatial filter's reach), so this takes milliseconds
-    where filtering the whole capture takes a second; the depth over the tag is the whole
-    filter's. sensor : the noise model (default the capture's device's).
+    float64 metres, camera frame; metres). sensor : the noise model (default the capture's
+    device's). depth : the capture already filtered ((H, W) float64 metres, NaN = no data),
+    when the caller has it; without it only the depth round each tag is filtered (its quad's
+    box and a margin beyond the spatial filter's reach), so this takes milliseconds where
+    filtering the whole capture takes a second, and the depth over the tag is the same.
 
     A tag whose depth fits no plane (or has too little depth) gets no point, with a warning
     naming its stake; the others are kept.
     """
-    import dataclasses as _dataclasses
-
-    from fv_vision.camera import sensor_for_device
-    from fv_vision.filters import spatial_filter, temporal_filter
-
     sensor = sensor or sensor_for_device(capture.device)
-    height, width = capture.depth.shape[1:]
     points = {}
     for name, marker in found.markers.items():
-        low = np.maximum(np.floor(marker.corners.min(axis=0)).astype(int) - _CROP_MARGIN, 0)
-        high = np.minimum(
-            np.ceil(marker.corners.max(axis=0)).astype(int) + _CROP_MARGIN + 1, (width, height)
-        )
-        (u0, v0), (u1, v1) = low, high
-        # The crop's own intrinsics: the same rays, its principal point moved with it.
-        intrinsics = _dataclasses.replace(
-            capture.intrinsics,
-            width=int(u1 - u0),
-            height=int(v1 - v0),
-            ppx=capture.intrinsics.ppx - u0,
-            ppy=capture.intrinsics.ppy - v0,
-        )
-        depth = temporal_filter(
-            capture.depth[:, v0:v1, u0:u1],
-            capture.depth_scale,
-            sensor=sensor,
-            fx=intrinsics.fx,
-            one_view=False,
-            source=capture.source,
-        )
-        depth = spatial_filter(depth, intrinsics, sensor=sensor)
-        shifted = _dataclasses.replace(
-            marker, corners=marker.corners - low, centre=marker.centre - low
-        )
+        if depth is None:
+            seen, intrinsics, marker = _tag_crop(capture, marker, sensor)
+        else:
+            seen, intrinsics = depth, capture.intrinsics
         try:
-            points[name] = marker_point(depth, intrinsics, shifted, sensor=sensor)
+            points[name] = marker_point(seen, intrinsics, marker, sensor=sensor)
         except StakeError as error:
             warnings.warn(
                 f"{capture.source or 'capture'}: stake {name!r}: {error} It gets no 3D point "
@@ -201,3 +185,34 @@ def marker_points(
                 stacklevel=2,
             )
     return points
+
+
+def _tag_crop(capture: Capture, marker: Marker, sensor):
+    """The filtered depth round one tag, the crop's intrinsics (the same rays, the principal
+    point moved with it) and the marker in the crop's pixels."""
+    height, width = capture.depth.shape[1:]
+    low = np.maximum(np.floor(marker.corners.min(axis=0)).astype(int) - _CROP_MARGIN, 0)
+    high = np.minimum(
+        np.ceil(marker.corners.max(axis=0)).astype(int) + _CROP_MARGIN + 1, (width, height)
+    )
+    (u0, v0), (u1, v1) = low, high
+    intrinsics = dataclasses.replace(
+        capture.intrinsics,
+        width=int(u1 - u0),
+        height=int(v1 - v0),
+        ppx=capture.intrinsics.ppx - u0,
+        ppy=capture.intrinsics.ppy - v0,
+    )
+    # The filter's own two passes: a Capture would refuse the crop's principal point, which
+    # may lie outside it.
+    depth = temporal_filter(
+        capture.depth[:, v0:v1, u0:u1],
+        capture.depth_scale,
+        sensor=sensor,
+        fx=intrinsics.fx,
+        one_view=False,
+        source=capture.source,
+    )
+    depth = spatial_filter(depth, intrinsics, sensor=sensor)
+    shifted = dataclasses.replace(marker, corners=marker.corners - low, centre=marker.centre - low)
+    return depth, intrinsics, shifted

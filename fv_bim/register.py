@@ -173,6 +173,7 @@ def register(
         scale=scale,
         covariance=covariance,
         predicted_rms=predicted,
+        stakes={name: (camera[k], project[k]) for k, name in enumerate(names)},
     )
 
 
@@ -265,7 +266,7 @@ def _marker_sightings(model, capture, depth, sensor, stakes_path) -> dict:
         sensor=sensor,
         frames=capture.frames,
         sigma_px=found.sigma_px,
-        depths=sighting_depths(marker_points(capture, found, sensor=sensor)),
+        depths=sighting_depths(marker_points(capture, found, sensor=sensor, depth=depth)),
     )
 
 

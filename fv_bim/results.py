@@ -119,7 +119,9 @@ class Registration:
     camera's origin is off, in the project frame. predicted_rms : metres, the RMS that the
     stakes' residuals should have if their observations and survey are as good as their
     standard deviations say (NaN when not known); an ``rms`` well above it means the stakes
-    agree less well than they should.
+    agree less well than they should. stakes : stake name → (the observed point, (3,) metres,
+    camera frame; the surveyed point, (3,) metres, project frame), for every stake fitted or
+    judged (the residuals' stakes; empty for a transform read from a file).
 
     Example: a registration that places the camera to 1 mm along each axis and turns it
     by 1 mrad about each, and a point 2 m ahead.
@@ -137,6 +139,7 @@ class Registration:
     scale: float = 1.0
     covariance: np.ndarray | None = None
     predicted_rms: float = math.nan
+    stakes: dict[str, tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.covariance is not None:

@@ -44,6 +44,7 @@ from fv_vision.camera import D455, Intrinsics, StereoSensor, sensor_for_device
 from fv_vision.capture import Capture
 from fv_vision.errors import CaptureError, SeedError, StakeError
 from fv_vision.filters import filter_capture
+from fv_vision.markers import TAG_IDS
 from fv_vision.observe import depth_at
 
 from .georef import map_conversion
@@ -72,7 +73,7 @@ CRS = ("project", "map")
 #: or garbage, and numbers near 1e308 overflow in the registration's sums of squares.
 MAX_STAKE_COORDINATE = 1e10
 #: The ids of the AprilTag 36h11 family (587 codes), which a stakes CSV's ``marker`` names.
-MARKER_IDS = range(587)
+MARKER_IDS = TAG_IDS
 #: The standard deviation, pixels, of each of u and v of a stake's pixel picked by hand.
 DEFAULT_SIGMA_PX = 1.0
 #: The share of a D4xx's one-frame depth noise *variance* that is the same in every frame (the
@@ -512,9 +513,10 @@ def sightings(
             if name not in given:
                 raise StakeError(f"{label}: stake {name!r}: {error}") from None
             window = None
-        z, sigma_z = given.get(
-            name, (window, share * float(sensor.depth_rms(window or 1.0, intrinsics.fx)))
-        )
+        if name in given:
+            z, sigma_z = given[name]
+        else:
+            z, sigma_z = window, share * float(sensor.depth_rms(window, intrinsics.fx))
         # The slope compares the window's depth one pixel over with the window's own here:
         # one estimator on both sides (a depth read otherwise would differ by its own error).
         slope = np.zeros(2) if window is None else _depth_slope(read, pixel, window, depth.shape)

@@ -53,7 +53,6 @@ import ifcopenshell
 import ifcopenshell.api.pset
 import ifcopenshell.util.element
 import ifcopenshell.util.unit
-import numpy as np
 
 from fv_vision.errors import FvError, FvWarning, ModelError, OutputError
 from fv_vision.output import atomic_path, check_output_path
@@ -203,7 +202,7 @@ def pset_properties(model: Model, deviation: Deviation, *, label: str = "deviati
         IfcDateTime('2026-12-13T09:30:00')
     """
     values = deviation.to_json()
-    lengths = _lengths(deviation)
+    lengths = {n: _finite(values[n]) for n in PSET_ALL_LENGTHS}
     properties: dict = {}
     for name, metres in lengths.items():
         if metres is None and (not deviation.measured or name in _OPTIONAL_LENGTHS):
@@ -216,7 +215,7 @@ def pset_properties(model: Model, deviation: Deviation, *, label: str = "deviati
         value = _rounded(metres / model.unit_scale, LENGTH_RESOLUTION / model.unit_scale)
         properties[name] = model.file.createIfcLengthMeasure(value)
     _keep_within_tolerance(model, properties, deviation)
-    turn = _rotation(deviation)
+    turn = _finite(values["RotationInPlane"])
     if turn is None:
         properties["RotationInPlane"] = None
     else:
@@ -371,24 +370,8 @@ def read_deviation(model: Model, global_id: str) -> dict | None:
     return values
 
 
-def _lengths(deviation: Deviation) -> dict[str, float | None]:
-    """Every length of the property set in DESIGN.md's order, metres; None where unknown.
-    The offset in the member's own axes is read from the deviation where it has one."""
-    values = deviation.to_json()
-    local = getattr(deviation, "offset_local", None)
-    own = dict.fromkeys(LOCAL_OFFSETS)
-    if local is not None:
-        own = {n: float(v) for n, v in zip(LOCAL_OFFSETS, np.ravel(local), strict=True)}
-    lengths = {}
-    for name in PSET_ALL_LENGTHS:
-        metres = values[name] if name in values else own[name]
-        lengths[name] = metres if metres is None or math.isfinite(metres) else None
-    return lengths
-
-
-def _rotation(deviation: Deviation) -> float | None:
-    turn = getattr(deviation, "rotation_in_plane", None)
-    return float(turn) if turn is not None and math.isfinite(turn) else None
+def _finite(metres: float | None) -> float | None:
+    return metres if metres is None or math.isfinite(metres) else None
 
 
 def _rounded(value: float, step: float) -> float:

@@ -42,12 +42,14 @@ from scipy.special import ndtr
 
 from .camera import D455, Intrinsics, NoiseModel
 from .errors import FvError, StakeError
-from .observe import _HYPOTHESES, _INLIER_SIGMAS, _MIN_SIGMA, _refit
+from .observe import _MIN_SIGMA, check_depth_image, inverse_depth_plane
 
-__all__ = ["Marker", "find_markers", "marker_point", "TAG_CELLS"]
+__all__ = ["Marker", "find_markers", "marker_point", "TAG_CELLS", "TAG_IDS"]
 
 #: Cells across an AprilTag 36h11's black square: 6 data cells inside a one-cell black border.
 TAG_CELLS = 8
+#: The ids of the AprilTag 36h11 family: 587 codes, 0 to 586.
+TAG_IDS = range(587)
 # Pixels kept clear of each corner when fitting a side: the neighbouring side's blurred edge
 # reaches about this far.
 _CORNER_CLEAR = 2.0
@@ -164,8 +166,7 @@ def marker_point(
     )
     q = 1.0 / z
     sigma = np.maximum(sensor.depth_rms(z, intrinsics.fx), _MIN_SIGMA)
-    inliers = _robust_inliers(design, q, z, sigma)
-    coef, inliers = _refit(design, q, z, sigma, inliers)
+    coef, inliers = inverse_depth_plane(design, z, sigma, most=_PLANE_SUBSAMPLE)
     _check_plane(marker, z, sigma, 1.0 / (design @ coef), inliers)
     z_centre = 1.0 / coef[2]
     if not (math.isfinite(z_centre) and z_centre > 0):
@@ -491,17 +492,7 @@ def _edge_model(params, a, d, values):
 
 
 def _check_point_args(depth, intrinsics, marker) -> None:
-    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype.kind != "f":
-        got = getattr(depth, "dtype", type(depth).__name__)
-        raise FvError(
-            f"marker_point: depth is {got} {getattr(depth, 'shape', '')}; expected (H, W) "
-            "float metres, NaN = no data."
-        )
-    if not isinstance(intrinsics, Intrinsics) or depth.shape != intrinsics.shape:
-        raise FvError(
-            f"marker_point: the depth is {depth.shape[1]}x{depth.shape[0]}; expected the "
-            "Intrinsics of that image."
-        )
+    check_depth_image(depth, intrinsics, caller="marker_point")
     if not isinstance(marker, Marker):
         raise FvError(f"marker_point: marker is {type(marker).__name__}; expected a Marker.")
 
@@ -554,22 +545,6 @@ def _check_plane(marker, z, sigma, fitted, inliers) -> None:
             f"marker {marker.id}: the depth over the tag fits no plane (its residuals are "
             f"{ratio:.1f} times the sensor's noise); expected the tag on a flat plate."
         )
-
-
-def _robust_inliers(design, q, z, sigma) -> np.ndarray:
-    """(N,) bool: the samples on the plane that holds the most of them among planes through
-    sample triples of an even subsample (and the flat plane at the median depth), as
-    :func:`fv_vision.observe.depth_at` picks them, with every hypothesis scored at once."""
-    pick = np.linspace(0, len(z) - 1, min(len(z), _PLANE_SUBSAMPLE)).astype(int)
-    rows, q_pick, z_pick, limit = design[pick], q[pick], z[pick], _INLIER_SIGMAS * sigma[pick]
-    triples = np.random.default_rng(0).integers(0, len(pick), size=(_HYPOTHESES, 3))
-    systems = rows[triples]
-    solvable = np.abs(np.linalg.det(systems)) > 1e-9
-    planes = np.linalg.solve(systems[solvable], q_pick[triples[solvable]][..., None])[..., 0]
-    planes = np.vstack([[0.0, 0.0, 1.0 / np.median(z)], planes])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        support = (np.abs(1.0 / (rows @ planes.T) - z_pick[:, None]) <= limit[:, None]).sum(axis=0)
-        return np.abs(1.0 / (design @ planes[np.argmax(support)]) - z) <= _INLIER_SIGMAS * sigma
 
 
 def _sigma_along_ray(design, q, inliers, coef, centre_ray, z_centre) -> float:

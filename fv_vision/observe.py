@@ -32,7 +32,7 @@ import numpy as np
 from .camera import D455, Intrinsics, StereoSensor
 from .errors import FvError, SeedError
 
-__all__ = ["depth_at"]
+__all__ = ["check_depth_image", "depth_at", "inverse_depth_plane"]
 
 # Depth samples within this many sensor sigmas of the fitted surface count as on it.
 _INLIER_SIGMAS = 3.0
@@ -73,13 +73,11 @@ def depth_at(
     _check(depth, u, v, intrinsics, sensor, radius)
     uu, vv, z = _window(depth, u, v, radius)
     design = np.column_stack([uu, vv, np.ones_like(uu)])
-    q = 1.0 / z
     sigma = np.maximum(sensor.depth_rms(z, intrinsics.fx), _MIN_SIGMA)
     # Samples near the pixel count more, so that a window across a depth edge takes the
     # surface the pixel is on, not the larger one.
     weight = np.exp(-(uu**2 + vv**2) / (2.0 * (radius / 2.0) ** 2))
-    inliers = _best_plane(design, q, z, sigma, weight)
-    coef, inliers = _refit(design, q, z, sigma, inliers)
+    coef, inliers = inverse_depth_plane(design, z, sigma, weight=weight)
     if inliers.sum() < _MIN_SAMPLES:
         raise SeedError(
             f"the depth around pixel ({u:g}, {v:g}) fits no surface (only "
@@ -91,18 +89,24 @@ def depth_at(
     return value
 
 
-def _check(depth, u, v, intrinsics, sensor, radius) -> None:
+def check_depth_image(depth, intrinsics, *, caller: str) -> None:
+    """Refuse (:class:`FvError`, naming ``caller``) a depth that is no (H, W) float image in
+    metres, or intrinsics that are not its."""
     if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype.kind != "f":
         got = getattr(depth, "dtype", type(depth).__name__)
         raise FvError(
-            f"depth_at: depth is {got} {getattr(depth, 'shape', '')}; expected (H, W) float "
+            f"{caller}: depth is {got} {getattr(depth, 'shape', '')}; expected (H, W) float "
             "metres, NaN = no data."
         )
     if not isinstance(intrinsics, Intrinsics) or depth.shape != intrinsics.shape:
         raise FvError(
-            f"depth_at: the depth is {depth.shape[1]}x{depth.shape[0]}; expected the "
+            f"{caller}: the depth is {depth.shape[1]}x{depth.shape[0]}; expected the "
             "Intrinsics of that image."
         )
+
+
+def _check(depth, u, v, intrinsics, sensor, radius) -> None:
+    check_depth_image(depth, intrinsics, caller="depth_at")
     if not isinstance(sensor, StereoSensor):
         raise FvError(f"depth_at: sensor is {sensor!r}; expected a StereoSensor.")
     if not (isinstance(radius, int | np.integer) and radius >= 1):
@@ -131,26 +135,45 @@ def _window(depth, u, v, radius) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return uu[valid] - u, vv[valid] - v, z[valid]
 
 
-def _best_plane(design, q, z, sigma, weight) -> np.ndarray:
-    """Inliers of the plane in inverse depth with the most weight, among sample triples."""
-    count = len(q)
-    rng = np.random.default_rng(0)
-    triples = rng.integers(0, count, size=(_HYPOTHESES, 3))
-    best, best_score = None, -1.0
-    # The median depth as a flat plane is one hypothesis: it wins where the window is flat.
-    candidates = [np.array([0.0, 0.0, 1.0 / np.median(z)])]
-    for triple in triples:
-        a = design[triple]
-        if abs(np.linalg.det(a)) > 1e-9:
-            candidates.append(np.linalg.solve(a, q[triple]))
-    for coef in candidates:
-        fitted = design @ coef
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inside = np.abs(1.0 / fitted - z) <= _INLIER_SIGMAS * sigma
-        score = float(weight[inside].sum())
-        if score > best_score:
-            best, best_score = inside, score
-    return best
+def inverse_depth_plane(
+    design: np.ndarray,
+    z: np.ndarray,
+    sigma: np.ndarray,
+    *,
+    weight: np.ndarray | None = None,
+    most: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The plane in inverse depth that most of the samples lie on, robustly, refitted by
+    least squares: ``(coef (3,), inliers (N,) bool)`` with ``1 / z ≈ design @ coef``.
+
+    design : (N, 3) float64, each sample's two image coordinates (any linear ones: pixel
+    offsets, or normalised ray components) and 1; z : (N,) depths, metres, > 0; sigma : (N,)
+    the sensor's noise there, metres. A sample within three sigmas of a plane is on it. The
+    plane is picked among those through sample triples (and the flat one at the median depth)
+    by the most ``weight`` on it (default one each), scored on an even subsample of ``most``
+    samples when there are more; then refitted on every sample. One fit for
+    :func:`depth_at` and the markers' points (:func:`fv_vision.markers.marker_point`).
+    """
+    q = 1.0 / z
+    pick = np.arange(len(z))
+    if most is not None and len(z) > most:
+        pick = np.linspace(0, len(z) - 1, most).astype(int)
+    rows, z_pick = design[pick], z[pick]
+    weight = np.ones(len(pick)) if weight is None else np.asarray(weight)[pick]
+    triples = np.random.default_rng(0).integers(0, len(pick), size=(_HYPOTHESES, 3))
+    systems = rows[triples]
+    solvable = np.abs(np.linalg.det(systems)) > 1e-9
+    planes = np.linalg.solve(systems[solvable], q[pick][triples[solvable]][..., None])[..., 0]
+    # The median depth as a flat plane is one hypothesis: it wins where the samples are flat.
+    planes = np.vstack([[0.0, 0.0, 1.0 / np.median(z)], planes])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = (
+            np.abs(1.0 / (rows @ planes.T) - z_pick[:, None])
+            <= (_INLIER_SIGMAS * sigma[pick])[:, None]
+        )
+        best = planes[np.argmax(weight @ inside)]
+        inliers = np.abs(1.0 / (design @ best) - z) <= _INLIER_SIGMAS * sigma
+    return _refit(design, q, z, sigma, inliers)
 
 
 def _refit(design, q, z, sigma, inliers) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ from fv_vision import sim
 from fv_vision.camera import D455, Intrinsics
 from fv_vision.errors import FvError, StakeError
 from fv_vision.filters import filter_capture
-from fv_vision.markers import Marker, find_markers, marker_point
+from fv_vision.markers import find_markers, marker_point
 
 # 424 x 240 (fx = 214 px): a 15 cm tag has 4.5 px a cell at 0.9 m and 3.6 px at 1.1 m, the
 # sizes the method is made for (3.5 px a cell is a 15 cm tag at 2.3 m on a D455 at 848 x 480).
@@ -185,8 +185,3 @@ def test_marker_point_refuses_arguments_of_the_wrong_kind(stakes):
         marker_point(np.zeros(depth.shape, np.uint16), scene.capture.intrinsics, found[0])
     with pytest.raises(FvError, match="marker is tuple"):
         marker_point(depth, scene.capture.intrinsics, (1, 2))
-
-
-def test_a_marker_is_a_plain_record():
-    marker = Marker(3, np.zeros((4, 2)), np.zeros(2), 0.1)
-    assert (marker.id, marker.sigma) == (3, 0.1)

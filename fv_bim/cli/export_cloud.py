@@ -73,7 +73,7 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from fv_vision.capture import load_capture
     from fv_vision.cloud import capture_cloud, read_outline
-    from fv_vision.cloud_write import UNITS, check_cloud_path, write_cloud
+    from fv_vision.cloud_write import check_cloud_path, write_cloud
     from fv_vision.filters import filter_capture
     from fv_vision.noise import noise_model
 
@@ -91,9 +91,10 @@ def run(args: argparse.Namespace) -> int:
         p for p in (args.capture, args.transform, args.model, *(args.regions or ())) if p
     )
     check_cloud_path(args.out, inputs=inputs)  # before the work, not after it
-    matrix = read_transform(args.transform).matrix
-    _check_rigid(args.transform, matrix)
-    unit = _unit(args, UNITS)
+    registration = read_transform(args.transform)
+    _check_rigid(args.transform, registration.scale)
+    matrix = registration.matrix
+    unit = _unit(args)
     capture = load_capture(args.capture)
     outlines = [read_outline(path, capture.intrinsics) for path in args.regions or ()]
     sensor, why = noise_model(capture, sensor=args.sensor)
@@ -105,31 +106,28 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_rigid(path: str, matrix) -> None:
-    """A cloud keeps the lengths the camera measured: a similarity is refused by name."""
-    import numpy as np
-
+def _check_rigid(path: str, scale: float) -> None:
+    """A cloud keeps the lengths the camera measured: a similarity is refused by name (the
+    transform is otherwise checked as it is read, :func:`fv_bim.register.read_transform`)."""
     from fv_vision.errors import RegistrationError
-    from fv_vision.transforms import RIGID_TOL, check_transform
+    from fv_vision.transforms import RIGID_TOL
 
-    scale = float(np.cbrt(np.linalg.det(matrix[:3, :3])))
     if abs(scale - 1.0) > RIGID_TOL:
         raise RegistrationError(
             f'{path}: "matrix" scales lengths by {scale:.9g} (a similarity, as fv register '
             "--similarity fits); expected a rigid transform: register without --similarity."
         )
-    check_transform(matrix, name=f'{path}: "matrix"', error=RegistrationError)
 
 
-def _unit(args: argparse.Namespace, units: dict) -> LengthUnit:
-    from fv_vision.cloud_write import LengthUnit
+def _unit(args: argparse.Namespace) -> LengthUnit:
+    from fv_vision.cloud_write import UNITS, LengthUnit
 
     if args.units != "project":
-        return units[args.units]
+        return UNITS[args.units]
     from ..model import open_model
 
     model = open_model(args.model)
-    for unit in units.values():
+    for unit in UNITS.values():
         if abs(unit.metres - model.unit_scale) <= 1e-12 * unit.metres:
             return unit
     return LengthUnit(model.unit_name.lower(), model.unit_scale)

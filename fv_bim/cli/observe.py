@@ -36,12 +36,10 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import warnings
-
     from fv_vision.capture import load_capture
     from fv_vision.output import all_or_nothing, check_output_paths
 
-    from ..find_stakes import FoundStakes, marker_points
+    from ..find_stakes import find_stakes, marker_points
     from ..stakes import read_stake_markers, read_stakes
 
     outputs = [p for p in (args.out, args.points, args.overlay, args.pick) if p]
@@ -57,11 +55,11 @@ def run(args: argparse.Namespace) -> int:
     capture = load_capture(args.capture)
     found = None
     if markers is None:
-        found = _every_tag(capture)
+        found = find_stakes(capture, None, least=1)  # every tag, named by its id
     elif markers or args.out or args.points:
         required = bool(args.out or args.points)
-        found = _found(capture, markers, required=required, warn=warnings.warn)
-    points = marker_points(capture, found) if isinstance(found, FoundStakes) else {}
+        found = _found(capture, markers, required=required)
+    points = {} if found is None else marker_points(capture, found)
     _print_table(found, points, markers)
     with all_or_nothing(outputs, inputs=inputs) as temps:
         written = dict(zip(outputs, temps, strict=True))
@@ -93,19 +91,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _every_tag(capture):
-    """Every tag in the capture, each as a stake named by its id (no stakes CSV)."""
-    from fv_vision.markers import find_markers
-
-    from ..find_stakes import find_stakes, marker_image
-
-    image, _ = marker_image(capture)
-    ids = sorted({m.id for m in find_markers(image)})
-    if not ids:
-        raise FvError(f"{capture.source or 'capture'}: no AprilTag 36h11 marker found.")
-    return find_stakes(capture, {f"tag {i}": i for i in ids}, least=1)
-
-
 def _print_table(found, points, markers) -> None:
     if found is None:
         return
@@ -126,7 +111,9 @@ def _print_table(found, points, markers) -> None:
         print(f"{name:<10} {marker.id:>4} {u:9.3f} {v:9.3f} {found.sigma_px[name]:6.3f} {where}")
 
 
-def _found(capture, markers, *, required: bool, warn):
+def _found(capture, markers, *, required: bool):
+    import warnings
+
     from fv_vision.errors import StakeError
 
     from ..find_stakes import find_stakes
@@ -136,7 +123,9 @@ def _found(capture, markers, *, required: bool, warn):
     except StakeError:
         if required:
             raise
-        warn("no usable markers found; the page starts with no stake placed.")
+        warnings.warn(
+            "no usable markers found; the page starts with no stake placed.", stacklevel=2
+        )
         return None
 
 

@@ -13,19 +13,15 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import FvError
+from ..markers import TAG_CELLS, TAG_IDS
 from ._raycast import Plate, cast_scene
 from ._stereo import at_least
 
-#: An AprilTag 36h11's black square is 8 cells across: 6 x 6 data cells inside a black border
-#: one cell wide. The tag size is the black square's side.
-TAG_CELLS = 8
 #: White cells of quiet zone on each side of the black square: a plate is 12 cells across, so
 #: the detector sees a clean white ring round the border and the plate's depth edge (flying
 #: pixels, dropouts) stays two cells clear of the tag.
 PLATE_MARGIN = 2
 TAG_DICTIONARY = cv2.aruco.DICT_APRILTAG_36h11
-#: How many ids the AprilTag 36h11 family has (0 to 586).
-TAG_IDS = 587
 
 # Near-infrared (850 nm) reflectance of each surface, in the order of SURFACES: grey wall, pine
 # faces (the sawn front brighter than the sides and back), the orange paint of round targets.
@@ -260,10 +256,10 @@ def check_markers(markers, count: int) -> tuple[int | None, ...]:
         raise FvError(f"markers has {len(values)} entries; expected one per target ({count}).")
     for index, value in enumerate(values):
         ok = value is None or (isinstance(value, int | np.integer) and not isinstance(value, bool))
-        if not ok or (value is not None and not 0 <= value < TAG_IDS):
+        if not ok or (value is not None and value not in TAG_IDS):
             raise FvError(
                 f"markers[{index}] is {value!r}; expected an AprilTag 36h11 id from 0 to "
-                f"{TAG_IDS - 1}, or None for a round target."
+                f"{TAG_IDS[-1]}, or None for a round target."
             )
     return tuple(None if value is None else int(value) for value in values)
 

@@ -332,6 +332,63 @@ def fusion_runs(model_path: Path, panels: dict, folder: Path, runs: int, frames:
     }
 
 
+def speed_rows(args, house: Path, panels: dict, folder: Path) -> None:
+    """The throughput rows: the first N captures of one simulated day, local and on Dask."""
+    from fv_vision.output import write_json
+
+    rows = []
+    day = folder / "day"
+    day.mkdir()
+    start = time.perf_counter()
+    everything = simulate_day(house, panels, day, max(args.captures), frames=args.frames)
+    simulated = time.perf_counter() - start
+    for count in args.captures:  # the first ``count`` captures of the day
+        data = json.loads(everything.read_text())
+        manifest = day / f"manifest{count}.json"
+        write_json(manifest, data | {"captures": data["captures"][:count]})
+        local = timed_batch(manifest, day / f"local{count}" / "out.ifc", workers=args.workers)
+        dask = timed_batch(
+            manifest, day / f"dask{count}" / "out.ifc", scheduler="local", workers=args.workers
+        )
+        same = _same(local["result"], dask["result"])
+        rows.append(
+            {
+                "captures": count,
+                "frames": args.frames,
+                "workers": args.workers,
+                "simulate_all_s": simulated,
+                "local_s": local["seconds"],
+                "local_per_min": 60 * count / local["seconds"],
+                "local_peak_mb": local["peak_mb"],
+                "dask_s": dask["seconds"],
+                "dask_per_min": 60 * count / dask["seconds"],
+                "dask_peak_mb": dask["peak_mb"],
+                "dask_over_local": dask["seconds"] / local["seconds"],
+                "elements": len(local["result"].elements),
+                "failed_elements": sum(
+                    e.deviation.verdict != "PASS" for e in local["result"].elements
+                ),
+                "same_results": same,
+            }
+        )
+    base = rows[0]
+    for row in rows:
+        row["time_over_first"] = row["local_s"] / base["local_s"]
+        row["captures_over_first"] = row["captures"] / base["captures"]
+    print(
+        f"{'captures':>8} {'local s':>8} {'/min':>6} {'peak MB':>8} {'dask s':>7} {'/min':>6} "
+        f"{'peak MB':>8} {'dask/local':>10} {'t/t0':>5} {'n/n0':>5} same"
+    )
+    for r in rows:
+        print(
+            f"{r['captures']:>8} {r['local_s']:>8.1f} {r['local_per_min']:>6.1f} "
+            f"{r['local_peak_mb']:>8.0f} {r['dask_s']:>7.1f} {r['dask_per_min']:>6.1f} "
+            f"{r['dask_peak_mb']:>8.0f} {r['dask_over_local']:>10.2f} "
+            f"{r['time_over_first']:>5.2f} {r['captures_over_first']:>5.1f} {r['same_results']}"
+        )
+    write_json(RESULTS / "batch_speed.json", {"machine_cores": _cores(), "rows": rows})
+
+
 def main(argv: list[str] | None = None) -> int:
     from fv_vision.output import write_json
 
@@ -340,62 +397,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--fusion-runs", type=int, default=20)
+    parser.add_argument(
+        "--fusion-only", action="store_true", help="only the fusion runs (batch_fusion.json)"
+    )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="fv-bench-batch-") as tmp:
         folder = Path(tmp)
         house = folder / "house.ifc"
         panels = make_house(house)
-        rows = []
-        day = folder / "day"
-        day.mkdir()
-        start = time.perf_counter()
-        everything = simulate_day(house, panels, day, max(args.captures), frames=args.frames)
-        simulated = time.perf_counter() - start
-        for count in args.captures:  # the first ``count`` captures of the day
-            data = json.loads(everything.read_text())
-            manifest = day / f"manifest{count}.json"
-            write_json(manifest, data | {"captures": data["captures"][:count]})
-            local = timed_batch(manifest, day / f"local{count}" / "out.ifc", workers=args.workers)
-            dask = timed_batch(
-                manifest, day / f"dask{count}" / "out.ifc", scheduler="local", workers=args.workers
-            )
-            same = _same(local["result"], dask["result"])
-            rows.append(
-                {
-                    "captures": count,
-                    "frames": args.frames,
-                    "workers": args.workers,
-                    "simulate_all_s": simulated,
-                    "local_s": local["seconds"],
-                    "local_per_min": 60 * count / local["seconds"],
-                    "local_peak_mb": local["peak_mb"],
-                    "dask_s": dask["seconds"],
-                    "dask_per_min": 60 * count / dask["seconds"],
-                    "dask_peak_mb": dask["peak_mb"],
-                    "dask_over_local": dask["seconds"] / local["seconds"],
-                    "elements": len(local["result"].elements),
-                    "failed_elements": sum(
-                        e.deviation.verdict != "PASS" for e in local["result"].elements
-                    ),
-                    "same_results": same,
-                }
-            )
-        base = rows[0]
-        for row in rows:
-            row["time_over_first"] = row["local_s"] / base["local_s"]
-            row["captures_over_first"] = row["captures"] / base["captures"]
-        print(
-            f"{'captures':>8} {'local s':>8} {'/min':>6} {'peak MB':>8} {'dask s':>7} {'/min':>6} "
-            f"{'peak MB':>8} {'dask/local':>10} {'t/t0':>5} {'n/n0':>5} same"
-        )
-        for r in rows:
-            print(
-                f"{r['captures']:>8} {r['local_s']:>8.1f} {r['local_per_min']:>6.1f} "
-                f"{r['local_peak_mb']:>8.0f} {r['dask_s']:>7.1f} {r['dask_per_min']:>6.1f} "
-                f"{r['dask_peak_mb']:>8.0f} {r['dask_over_local']:>10.2f} "
-                f"{r['time_over_first']:>5.2f} {r['captures_over_first']:>5.1f} {r['same_results']}"
-            )
-        write_json(RESULTS / "batch_speed.json", {"machine_cores": _cores(), "rows": rows})
+        if not args.fusion_only:
+            speed_rows(args, house, panels, folder)
         fusion = {}
         if args.fusion_runs:
             fusion = fusion_runs(house, panels, folder, args.fusion_runs, args.frames)

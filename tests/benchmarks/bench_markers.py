@@ -1,6 +1,7 @@
 """Accuracy and speed of the stake markers (AprilTag 36h11) on simulated D455 captures.
 
-Run: ``python tests/benchmarks/bench_markers.py [--views 100] [--repeats 30] [--out DIR]``.
+Run: ``python tests/benchmarks/bench_markers.py [--views 100] [--repeats 30] [--out DIR]
+[--speed-only]``.
 Prints two tables and writes ``markers.json``.
 
 Each view is an 848 x 480 capture (10 depth frames, one infrared frame) of four 15 cm tags
@@ -28,6 +29,7 @@ points, from the depth filtered round each tag).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import platform
 import statistics
@@ -294,12 +296,20 @@ def main() -> None:
     parser.add_argument("--views", type=int, default=100, help="views per condition")
     parser.add_argument("--repeats", type=int, default=30, help="timed calls for the speed")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    parser.add_argument(
+        "--speed-only",
+        action="store_true",
+        help="time again and keep the accuracy rows of the markers.json written before",
+    )
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     timed = speed(args.repeats)
-    rows = run(args.views)
-    print(table(rows))
+    if args.speed_only:
+        rows = json.loads((out / "markers.json").read_text())["rows"]
+    else:
+        rows = run(args.views)
+        print(table(rows))
     print(
         f"\nspeed, 848x480, {timed['found']} of {timed['tags']} tags: find_markers + marker_point "
         f"{timed['ours_ms']:.1f} ms, detectMarkers alone {timed['peer_ms']:.1f} ms "

@@ -61,7 +61,8 @@ def wall_stakes(face) -> dict[str, np.ndarray]:
 
 
 def true_figures(sim, element) -> tuple[np.ndarray, float]:
-    """The true offset (3,) and Hausdorff distance of the matched vertices, metres."""
+    """The true offset (3,) and Hausdorff distance of the square frame's matched vertices,
+    metres: each planned vertex the check matched, against where the simulator built it."""
     truth = next(e for e in sim.truth_json()["elements"] if e["global_id"] == ELEMENT)
     built = np.vstack(
         [truth["as_built"]["project"]["outer"], *truth["as_built"]["project"]["holes"]]
@@ -104,7 +105,7 @@ def one_run(model, face, seed: int, survey_sigma: float) -> dict:
             capture.intrinsics,
             frames=capture.frames,
             sigma_px=found.sigma_px,
-            depths=sighting_depths(marker_points(capture, found)),
+            depths=sighting_depths(marker_points(capture, found, depth=depth)),
         )
         surveyed = {n: p + rng.normal(0, survey_sigma, 3) for n, p in stakes.items()}
         registration = register(seen, surveyed, intrinsics=capture.intrinsics)

@@ -23,6 +23,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from bench_tag_checks import true_figures
 
 from fv_bim.check import check_capture
 from fv_bim.faces import frame_face
@@ -69,15 +70,7 @@ def one_run(model, seed: int, sigma_px: float, depth_share: float | None) -> dic
         registration = register(seen, stakes, intrinsics=capture.intrinsics)
         check = check_capture(model, capture, registration, elements=[ELEMENT], depth=depth)
     element = check.elements[0]
-    truth = next(e for e in sim.truth_json()["elements"] if e["global_id"] == ELEMENT)
-    built = np.vstack(
-        [truth["as_built"]["project"]["outer"], *truth["as_built"]["project"]["holes"]]
-    )
-    planned = np.vstack(
-        [truth["planned"]["project"]["outer"], *truth["planned"]["project"]["holes"]]
-    )
-    index = [int(np.argmin(np.linalg.norm(planned - p, axis=1))) for p in element.planned]
-    true_hausdorff = float(np.linalg.norm(built[index] - planned[index], axis=1).max())
+    _, true_hausdorff = true_figures(sim, element)
     deviation = element.deviation
     return {
         "seed": seed,
