@@ -533,13 +533,13 @@ def show_targets(
 def export_points(session: Session, path: str | os.PathLike) -> Path:
     """Write the shown D-READ points as ``fv points`` does: CSV for a .csv path, else JSON."""
     from fv_bim.dread import points_csv, points_json
-    from fv_vision.output import write_json, write_text
+    from fv_vision.output import write_json_arrays, write_text
 
     session.need("traced")
     guarded = (session.model.path,)
     if str(path).lower().endswith(".csv"):
         return write_text(path, points_csv(session.traced), inputs=guarded)
-    return write_json(path, points_json(session.model, session.traced, []), inputs=guarded)
+    return write_json_arrays(path, points_json(session.model, session.traced, []), inputs=guarded)
 
 
 def export_targets(session: Session, path: str | os.PathLike) -> Path:

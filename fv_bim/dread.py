@@ -66,11 +66,13 @@ from collections.abc import Iterable
 import ifcopenshell
 import ifcopenshell.geom
 import numpy as np
+import shapely
 
 from fv_vision.errors import ElementError, ModelError
 from fv_vision.geometry import signed_area
-from fv_vision.transforms import apply
+from fv_vision.transforms import apply, invert
 
+from .clip import ON_PLANE, NotClippable, clip_mesh, removed_part_vertices
 from .model import MAX_COORDINATE, Model, axis_placement_matrix, parts_of, placement_matrix
 
 __all__ = [
@@ -304,10 +306,11 @@ class _Mesh:
     faces: list[list[np.ndarray]]
     traces: list[Chain]
     layout: tuple | None = None  # _layout(faces), when it is shared (prisms)
+    clipped: bool = False  # cut by half-spaces (fv_bim.clip)
 
     def moved(self, matrix: np.ndarray) -> _Mesh:
         points = apply(matrix, self.points)
-        return _Mesh(self.kind, points, self.faces, self.traces, self.layout)
+        return _Mesh(self.kind, points, self.faces, self.traces, self.layout, self.clipped)
 
 
 def _step(entity) -> tuple[int, str]:
@@ -317,13 +320,14 @@ def _step(entity) -> tuple[int, str]:
 def _merge(meshes: list[_Mesh], kind: str) -> _Mesh:
     if len(meshes) == 1:
         only = meshes[0]
-        return _Mesh(kind, only.points, only.faces, only.traces, only.layout)
+        return _Mesh(kind, only.points, only.faces, only.traces, only.layout, only.clipped)
     faces, traces, offset = [], [], 0
     for mesh in meshes:
         faces.extend([[loop + offset for loop in face] for face in mesh.faces])
         traces.extend(mesh.traces)
         offset += len(mesh.points)
-    return _Mesh(kind, np.concatenate([m.points for m in meshes]), faces, traces)
+    clipped = any(m.clipped for m in meshes)
+    return _Mesh(kind, np.concatenate([m.points for m in meshes]), faces, traces, None, clipped)
 
 
 class _Tracer:
@@ -338,6 +342,7 @@ class _Tracer:
         self.projected: set[int] = set()
         self.parents: dict[int, int] = {}
         self.boxes: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}
+        self.shared: dict[int, object] = {}  # profiles and placements solids share (_extrusion)
 
     def element(self, element) -> _Outcome:
         if self.model.repairs:
@@ -454,6 +459,10 @@ class _Tracer:
         kind = item.is_a()
         if kind == "IfcMappedItem":
             return self.mapped(item)
+        if kind in ("IfcBooleanClippingResult", "IfcBooleanResult"):
+            return self.clipping(item)
+        if kind == "IfcExtrudedAreaSolid":
+            return _extrusion(item, self.scale, self.shared)
         trace = _ITEM_TRACES.get(kind)
         if trace is None:
             raise _NotTraceable(f"its Body is an {kind}", item.is_a("IfcBooleanResult"))
@@ -471,7 +480,90 @@ class _Tracer:
         target = _operator_matrix(item.MappingTarget, self.scale)
         prefix = (_step(item), _step(source), _step(source.MappedRepresentation))
         moved = mesh.moved(target @ origin)
-        return _Mesh("mapped", moved.points, moved.faces, [prefix + t for t in moved.traces])
+        traces = [prefix + t for t in moved.traces]
+        return _Mesh("mapped", moved.points, moved.faces, traces, None, mesh.clipped)
+
+    def clipping(self, item) -> _Mesh:
+        """A traced solid minus a half-space (DIFFERENCE): the solid clipped by its plane.
+
+        The FirstOperand is any item the tracer reads, nested clips included. A polygonal
+        bounded half-space is a plain one where the part of the solid on its side projects
+        wholly inside its boundary, and takes nothing where it projects wholly outside.
+        Kept points keep their chains below the clip; a cut point's chain is the clip, the
+        half-space and its IfcPlane (:mod:`fv_bim.clip`).
+        """
+        kind, second = item.is_a(), item.SecondOperand
+        if item.Operator != "DIFFERENCE":
+            raise _NotTraceable(f"its Body is an {kind} ({item.Operator})", True)
+        first = self.item(item.FirstOperand)
+        if isinstance(first, _Geom):
+            raise _NotTraceable(f"{first.reason} (cut by #{item.id()} {kind})", True)
+        origin, normal = _half_space(item, second, self.scale)
+        head = (_step(item),)
+        if second.is_a("IfcPolygonalBoundedHalfSpace") and not _bounded_takes(
+            first, second, origin, normal, self.scale
+        ):
+            traces = [head + t for t in first.traces]
+            return _Mesh(first.kind, first.points, first.faces, traces, first.layout, True)
+        try:
+            cut = clip_mesh(
+                first.points,
+                first.faces,
+                first.traces,
+                origin=origin,
+                normal=normal,
+                cut_chain=(_step(second), _step(second.BaseSurface)),
+            )
+        except NotClippable as why:
+            raise _NotTraceable(f"its {kind} #{item.id()} cannot be traced: {why}", True) from None
+        layout = first.layout if cut.points is first.points else None
+        traces = [head + t for t in cut.traces]
+        return _Mesh(first.kind, cut.points, cut.faces, traces, layout, True)
+
+
+def _half_space(clip, solid, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plane of a half-space as (origin (3,), unit normal (3,)), metres, in the clip's
+    frame; the normal points to the side the half-space's material is on, which a DIFFERENCE
+    takes away. IFC: AgreementFlag .T. means the plane's normal points away from the material.
+    """
+    if solid.is_a() not in ("IfcHalfSpaceSolid", "IfcPolygonalBoundedHalfSpace"):
+        raise _NotTraceable(f"its {clip.is_a()} #{clip.id()} cuts with an {solid.is_a()}", True)
+    surface = solid.BaseSurface
+    if not surface.is_a("IfcPlane"):
+        raise _NotTraceable(
+            f"its {clip.is_a()} #{clip.id()} cuts with a half-space on an {surface.is_a()}", True
+        )
+    matrix = axis_placement_matrix(surface.Position, scale)
+    normal = matrix[:3, 2]
+    return matrix[:3, 3], (-normal if solid.AgreementFlag else normal)
+
+
+def _bounded_takes(mesh: _Mesh, solid, origin, normal, scale: float) -> bool:
+    """Whether an IfcPolygonalBoundedHalfSpace takes what its plain half-space would (True)
+    or nothing (False), from the part of ``mesh`` on its side projected along its Position's
+    z axis onto its PolygonalBoundary (the convex hull of that part inside the boundary, or
+    clear of it); anything in between is not traced."""
+    try:
+        boundary, _ = _curve_points(solid.PolygonalBoundary, scale)
+    except _NotTraceable:
+        raise _NotTraceable(
+            f"its IfcPolygonalBoundedHalfSpace #{solid.id()} is bounded by an "
+            f"{solid.PolygonalBoundary.is_a()} the traces do not read",
+            True,
+        ) from None
+    removed = removed_part_vertices(mesh.points, mesh.faces, origin=origin, normal=normal)
+    local = apply(invert(axis_placement_matrix(solid.Position, scale)), removed)[:, :2]
+    hull = shapely.MultiPoint(local).convex_hull
+    polygon = shapely.Polygon(boundary)
+    if polygon.buffer(ON_PLANE).contains(hull):
+        return True
+    if not polygon.buffer(-ON_PLANE).intersects(hull):
+        return False
+    raise _NotTraceable(
+        f"its IfcPolygonalBoundedHalfSpace #{solid.id()} cuts across the solid (the solid "
+        "reaches both inside and outside its PolygonalBoundary)",
+        True,
+    )
 
 
 def _no_body_reason(element) -> str:
@@ -574,7 +666,7 @@ def _finish(element, mesh: _Mesh, prefix: Chain) -> ElementPoints:
         points=unique,
         faces=tuple(faces),
         traces=tuple(prefix + mesh.traces[i] for i in first),
-        clipped=False,
+        clipped=mesh.clipped,
     )
 
 
@@ -614,9 +706,20 @@ def _weld(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # --- the extrusion trace ---------------------------------------------------------------
 
 
-def _extrusion(solid, scale: float) -> _Mesh:
-    loops, chains = _profile_loops(solid.SweptArea, scale)
-    position = axis_placement_matrix(solid.Position, scale) if solid.Position is not None else None
+def _extrusion(solid, scale: float, shared: dict | None = None) -> _Mesh:
+    """``shared``: profile loops and Position matrices by step id, for profiles and
+    placements that many solids of a file use (the caller's, per model)."""
+    shared = {} if shared is None else shared
+    area, placed = solid.SweptArea, solid.Position
+    loops_and_chains = shared.get(area.id())
+    if loops_and_chains is None:
+        loops_and_chains = shared[area.id()] = _profile_loops(area, scale)
+    loops, chains = loops_and_chains
+    position = None
+    if placed is not None:
+        position = shared.get(placed.id())
+        if position is None:
+            position = shared[placed.id()] = axis_placement_matrix(placed, scale)
     dx, dy, dz = (*solid.ExtrudedDirection.DirectionRatios, 0.0, 0.0)[:3]
     norm = math.sqrt(dx * dx + dy * dy + dz * dz)
     if not norm > 0.0:
@@ -947,7 +1050,8 @@ def _from_geom(element, shape, *, reason: str, clipped: bool) -> ElementPoints:
 
 
 def points_json(model: Model, traced: list[ElementPoints], skipped: list[tuple[str, str]]) -> dict:
-    """The Points JSON of DESIGN.md: metres, project frame."""
+    """The Points JSON of DESIGN.md: metres, project frame. ``points`` are (K, 3) arrays
+    (:func:`fv_vision.output.write_json_arrays` writes them without copying to lists)."""
     return {
         "file": str(model.path),
         "schema": model.schema,
@@ -958,7 +1062,7 @@ def points_json(model: Model, traced: list[ElementPoints], skipped: list[tuple[s
                 "ifc_class": e.ifc_class,
                 "name": e.name,
                 "source": e.source,
-                "points": e.points.tolist(),
+                "points": e.points,
             }
             for e in traced
         ],

@@ -368,12 +368,20 @@ def _object_placement(model: Model, placement) -> np.ndarray:
     cached = cache.get(placement.id())
     if cached is not None:
         return cached
-    pending = []
-    for step in _placements_up(placement, where=model.path.name):
-        if step.id() in cache:
+    # Up to the first placement already composed (its own chain was checked then) or the
+    # world; the cycle and depth checks of _placements_up, without walking the cached part
+    # again (the depth guard, against runaway chains, counts from there).
+    pending, seen, step, matrix = [], set(), placement, None
+    while step is not None:
+        key = step.id()
+        matrix = cache.get(key)
+        if matrix is not None:
             break
+        if key in seen or len(pending) == MAX_PLACEMENT_DEPTH:
+            _placements_up(placement, where=model.path.name)  # raises, naming the problem
+        seen.add(key)
         pending.append(step)
-    matrix = cache.get(step.id())
+        step = step.PlacementRelTo if step.is_a("IfcLocalPlacement") else None
     for step in reversed(pending):
         with np.errstate(over="ignore", invalid="ignore"):  # refused just below
             matrix = _own_placement(model, step, matrix)
@@ -441,7 +449,7 @@ def _repairs(path: Path, ifc: ifcopenshell.file) -> str:
     text = _STRING_OR_COMMENT.sub(b" ", path.read_bytes().split(b"DATA;", 1)[-1])
     defined = [int(i) for i in _DEFINED.findall(text)]
     unique = set(defined)
-    held = sum(1 for _ in ifc)
+    held = _entity_count(ifc)
     undefined = {int(i) for i in _REFERENCE.findall(text)} - unique
     found = [
         f"{count} {one if count == 1 else many}"
@@ -453,6 +461,14 @@ def _repairs(path: Path, ifc: ifcopenshell.file) -> str:
         if count > 0
     ]
     return ", ".join(found)
+
+
+def _entity_count(ifc: ifcopenshell.file) -> int:
+    """How many entity instances the parsed file holds (its ids, without wrapping each)."""
+    try:
+        return len(ifc.entity_names())
+    except (AttributeError, TypeError):  # an IfcOpenShell without it
+        return sum(1 for _ in ifc)
 
 
 def _schema_of(error: Exception) -> str:

@@ -18,6 +18,8 @@ Example: a unit square in the ground plane, anticlockwise seen from above.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["signed_area", "newell_normal", "plane_axes", "UP"]
@@ -44,7 +46,11 @@ def newell_normal(loop: np.ndarray) -> np.ndarray:
     by the right-hand rule, its length twice the loop's area. Subtract a point of the loop
     first when it lies far from the origin (precision)."""
     loop = np.asarray(loop, np.float64)
-    return np.cross(loop, np.roll(loop, -1, axis=0)).sum(axis=0)
+    x, y, z = loop.T
+    x1, y1, z1 = np.concatenate((loop[1:], loop[:1])).T
+    # np.cross(loop, next).sum(axis=0), by components: np.cross costs more than the sums
+    # on the few corners of a face.
+    return np.array(((y * z1 - z * y1).sum(), (z * x1 - x * z1).sum(), (x * y1 - y * x1).sum()))
 
 
 def plane_axes(normal: np.ndarray, *, up: np.ndarray = UP) -> np.ndarray:
@@ -53,9 +59,13 @@ def plane_axes(normal: np.ndarray, *, up: np.ndarray = UP) -> np.ndarray:
     x is horizontal (``up × normal``), y completes ``x × y = normal``, so y points as near
     ``up`` as the plane allows; for a horizontal plane x is the project's x axis.
     """
-    normal = np.asarray(normal, np.float64)
-    x = np.cross(up, normal)
-    if np.linalg.norm(x) < _VERTICAL:
-        x = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
-    x /= np.linalg.norm(x)
-    return np.vstack([x, np.cross(normal, x)])
+    # Plain floats: one 3-vector at a time, where numpy's per-call cost dominates.
+    n0, n1, n2 = (float(c) for c in normal)
+    u0, u1, u2 = (float(c) for c in up)
+    x0, x1, x2 = u1 * n2 - u2 * n1, u2 * n0 - u0 * n2, u0 * n1 - u1 * n0
+    if math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) < _VERTICAL:
+        x0, x1, x2 = 1.0 - n0 * n0, -n0 * n1, -n0 * n2
+    length = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    x0, x1, x2 = x0 / length, x1 / length, x2 / length
+    y = (n1 * x2 - n2 * x1, n2 * x0 - n0 * x2, n0 * x1 - n1 * x0)
+    return np.array(((x0, x1, x2), y))

@@ -47,6 +47,7 @@ Example: a 40 x 20 pixel rectangle.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import TYPE_CHECKING
 
@@ -410,9 +411,17 @@ def _loop_corners(
     )
     if corners is None:
         return None
-    edges = _fit_edges(
-        points, corners, hole=hole, corner_margin=corner_margin, edge_offset=edge_offset
+    # A side's edge depends only on its two corners: dropping a corner refits two sides.
+    fitted: dict[tuple[int, int], tuple] = {}
+    fit = functools.partial(
+        _fit_edges,
+        points,
+        hole=hole,
+        corner_margin=corner_margin,
+        edge_offset=edge_offset,
+        fitted=fitted,
     )
+    edges = fit(corners)
     # The coarse corners are judged on a few pixels; a corner between two fitted sides that
     # hardly turn (a side face's sliver bending an edge) is no corner of the frame.
     while len(corners) > 3:
@@ -421,9 +430,7 @@ def _loop_corners(
         if turns[straightest] >= min_turn:
             break
         corners = np.delete(np.asarray(corners), straightest)
-        edges = _fit_edges(
-            points, corners, hole=hole, corner_margin=corner_margin, edge_offset=edge_offset
-        )
+        edges = fit(corners)
     # A corner is trusted as far from the coarse one as the cleaning and Douglas–Peucker
     # can put it, and no farther than a small share of its shorter side.
     coarse = points[corners]
@@ -438,14 +445,27 @@ def _loop_corners(
     return _orient(result, hole=hole)
 
 
-def _fit_edges(points, corners, *, hole: bool, corner_margin: float, edge_offset: float) -> list:
-    """The sub-pixel edge line (point, direction) of each side between consecutive corners."""
+def _fit_edges(
+    points,
+    corners,
+    *,
+    hole: bool,
+    corner_margin: float,
+    edge_offset: float,
+    fitted: dict | None = None,
+) -> list:
+    """The sub-pixel edge line (point, direction) of each side between consecutive corners.
+
+    ``fitted`` keeps the edges already fitted for this loop, by their (start, end) corners."""
     inside = 1.0 if signed_area(points) > 0 else -1.0
+    fitted = {} if fitted is None else fitted
     edges = []
     for i in range(len(corners)):
-        centre, direction, used = _fit_side(
-            points, corners[i], corners[(i + 1) % len(corners)], corner_margin
-        )
+        key = (int(corners[i]), int(corners[(i + 1) % len(corners)]))
+        if key in fitted:
+            edges.append(fitted[key])
+            continue
+        centre, direction, used = _fit_side(points, key[0], key[1], corner_margin)
         # Left of the direction is the loop's inside when its signed area is positive; the
         # region lies inside the outer loop and outside a hole loop.
         outward = inside * np.array([direction[1], -direction[0]])
@@ -459,6 +479,7 @@ def _fit_edges(points, corners, *, hole: bool, corner_margin: float, edge_offset
         if edge is None:
             shift = edge_offset * max(abs(outward[0]), abs(outward[1]))
             edge = (centre + shift * outward, direction)
+        fitted[key] = edge
         edges.append(edge)
     return edges
 

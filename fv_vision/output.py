@@ -38,6 +38,7 @@ __all__ = [
     "check_output_paths",
     "atomic_path",
     "all_or_nothing",
+    "write_json_arrays",
     "write_text",
     "write_json",
 ]
@@ -152,3 +153,42 @@ def write_json(path: str | os.PathLike, payload: object, *, inputs: Iterable = (
             "cannot carry; nothing was written."
         ) from None
     return write_text(path, text, inputs=inputs)
+
+
+def write_json_arrays(path: str | os.PathLike, payload: object, *, inputs: Iterable = ()) -> Path:
+    """:func:`write_json` for a payload holding numpy arrays (written as nested lists), fast:
+    by orjson, in one pass, without turning each array into Python lists first.
+
+    Numbers round-trip exactly (shortest repr, as :mod:`json`); the text is indented by two
+    spaces. A payload holding NaN or infinity is refused as :func:`write_json` refuses it.
+    """
+    import numpy as np
+
+    if not _finite(payload, np):
+        raise OutputError(
+            f"{os.fspath(path)}: holds a number that is not finite (NaN or infinity), which JSON "
+            "cannot carry; nothing was written."
+        )
+    try:
+        import orjson
+    except ImportError:  # a Blender whose Python lacks it (Bonsai's): the same text, slower
+        text = json.dumps(payload, indent=2, default=lambda array: array.tolist())
+        data = (text + "\n").encode()
+    else:
+        options = orjson.OPT_INDENT_2 | orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_APPEND_NEWLINE
+        data = orjson.dumps(payload, option=options)
+    with atomic_path(path, inputs=inputs) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def _finite(value: object, np) -> bool:
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind not in "fc" or bool(np.isfinite(value).all())
+    if isinstance(value, float):
+        return value == value and abs(value) != float("inf")
+    if isinstance(value, dict):
+        return all(_finite(v, np) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(_finite(v, np) for v in value)
+    return True

@@ -317,7 +317,7 @@ def _grow_at_radius(
         d=offset,
         rms=rms,
         seed=seed,
-        pixels=int(mask.sum()),
+        pixels=np.count_nonzero(mask),
         touches_border=touches,
         noise=scale,
     )
@@ -591,7 +591,8 @@ def _fit_columns(columns: np.ndarray) -> tuple[np.ndarray, float, float]:
     origin = columns[:, 0].copy()
     moved = columns - origin[:, None]
     first = moved.sum(axis=1)
-    scatter = moved @ moved.T - np.outer(first, first) / count
+    # Summed without BLAS, whose threads make this (3, N) product slow on a busy machine.
+    scatter = np.einsum("in,jn->ij", moved, moved) - np.outer(first, first) / count
     values, vectors = np.linalg.eigh(scatter)
     normal = vectors[:, 0]
     offset = -float(normal @ (origin + first / count))
@@ -610,7 +611,8 @@ def _normal_noise_deg(image: _DepthView, seed: tuple[int, int], scale: float) ->
     cut the region into islands; the depth test still bounds it.
     """
     r = image.radius
-    relative = float(image.relative[seed[1], seed[0]]) * scale
+    relative = float(image.relative_at(np.array([seed[1] * image.shape[1] + seed[0]]))[0])
+    relative *= scale
     noise = math.sqrt(2.0) * relative * image.intrinsics.fx / (2 * r * (2 * r + 1))
     return min(3.0 * math.degrees(math.atan(noise)), 60.0)
 
@@ -677,15 +679,15 @@ class _DepthView:
     valid: np.ndarray  # bool
     ray_x: np.ndarray  # float32, x / z of each pixel's ray
     ray_y: np.ndarray  # float32, y / z
-    relative: np.ndarray  # float32, one-frame noise over depth, sigma(z) / z
     image_depth: np.ndarray  # (H, W) float64 metres, the whole image, for fitting points
     image_rays: tuple[np.ndarray, np.ndarray]  # the whole image's ray x / z and y / z, float64
     intrinsics: Intrinsics
+    sensor: StereoSensor
     radius: int
     origin: tuple[int, int] = (0, 0)  # image row and column of the box's first pixel
     step: int = 1  # image pixels from one box pixel to the next
 
-    _BOX = ("depth32", "valid", "ray_x", "ray_y", "relative")
+    _BOX = ("depth32", "valid", "ray_x", "ray_y")
 
     @classmethod
     def whole(
@@ -693,21 +695,36 @@ class _DepthView:
     ) -> _DepthView:
         rays, ray_x, ray_y = _rays(intrinsics)
         depth32 = z.astype(np.float32)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            relative = (_one_frame_sigma(sensor, depth32, intrinsics.fx) / depth32).astype(
-                np.float32
-            )
         return cls(
             depth32=depth32,
             valid=np.isfinite(depth32),
             ray_x=ray_x,
             ray_y=ray_y,
-            relative=relative,
             image_depth=z,
             image_rays=rays,
             intrinsics=intrinsics,
+            sensor=sensor,
             radius=radius,
         )
+
+    @functools.cached_property
+    def relative(self) -> np.ndarray:
+        """(h, w) float32, the one-frame noise over the depth, sigma(z) / z, NaN = no data.
+
+        Computed for the box that needs it (the coarse grid, the growth's box), not for the
+        whole image; :meth:`relative_at` gives it at a few pixels without the array."""
+        return self._relative(self.depth32)
+
+    def relative_at(self, index: np.ndarray) -> np.ndarray:
+        """:attr:`relative` at flat ``index`` (N,), float32."""
+        if "relative" in self.__dict__:
+            return self.relative.take(index)
+        return self._relative(self.depth32.take(index))
+
+    def _relative(self, depth32: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sigma = _one_frame_sigma(self.sensor, depth32, self.intrinsics.fx)
+            return (sigma / depth32).astype(np.float32)
 
     def crop(self, box: tuple[slice, slice]) -> _DepthView:
         """The scene inside ``box`` (rows, columns of this whole-image scene)."""
@@ -722,8 +739,11 @@ class _DepthView:
         if factor == 1:
             return self
         grid = (slice(None, None, factor), slice(None, None, factor))
-        fields = {name: np.ascontiguousarray(getattr(self, name)[grid]) for name in self._BOX}
-        return dataclasses.replace(self, **fields, step=factor)
+        depth32 = np.ascontiguousarray(self.depth32[grid])
+        ray_x, ray_y = _thinned_rays(self.intrinsics, factor)
+        return dataclasses.replace(
+            self, depth32=depth32, valid=np.isfinite(depth32), ray_x=ray_x, ray_y=ray_y, step=factor
+        )
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -835,13 +855,13 @@ class _DepthView:
         index = np.flatnonzero(mask)
         index = index[:: max(1, len(index) // _SHIFT_POINTS)]
         apart = self.relative_error(*first, index) - self.relative_error(*second, index)
-        return float(np.max(np.abs(apart) / self.relative.take(index)))
+        return float(np.max(np.abs(apart) / self.relative_at(index)))
 
     def noise_scale(self, mask: np.ndarray, normal: np.ndarray, offset: float) -> float:
         """The spread of the region's depth residuals in one-frame sigmas (robust RMS)."""
         index = np.flatnonzero(mask)
         index = index[:: max(1, len(index) // _STEERING_POINTS)]  # a median needs no more
-        ratio = self.relative_error(normal, offset, index) / self.relative.take(index)
+        ratio = self.relative_error(normal, offset, index) / self.relative_at(index)
         return float(MAD_TO_SIGMA * np.median(np.abs(ratio)))
 
 
@@ -858,6 +878,17 @@ def _rays(intrinsics: Intrinsics) -> tuple[tuple[np.ndarray, np.ndarray], np.nda
     for array in (*exact, ray_x, ray_y):
         array.setflags(write=False)
     return exact, ray_x, ray_y
+
+
+@functools.lru_cache(maxsize=4)
+def _thinned_rays(intrinsics: Intrinsics, factor: int) -> tuple[np.ndarray, np.ndarray]:
+    """The float32 rays of every ``factor``-th pixel of each row and column; cached."""
+    _, ray_x, ray_y = _rays(intrinsics)
+    grid = (slice(None, None, factor), slice(None, None, factor))
+    thinned = (np.ascontiguousarray(ray_x[grid]), np.ascontiguousarray(ray_y[grid]))
+    for array in thinned:
+        array.setflags(write=False)
+    return thinned
 
 
 def _normals(
@@ -1012,7 +1043,7 @@ def _fit_seed_window(
     spread = math.inf
     for half in (5, 5, 10, 20):
         area = _window_pixels(scene, seed, half)
-        ratio = np.abs(scene.relative_error(normal, offset, area) / scene.relative.take(area))
+        ratio = np.abs(scene.relative_error(normal, offset, area) / scene.relative_at(area))
         # Pixels near the plane by the window's own robust spread. A window whose spread
         # jumps, or whose near pixels are less than half of it, reaches onto other surfaces
         # (round a thin board) and is not used; correlated noise grows it only slowly.
@@ -1023,7 +1054,7 @@ def _fit_seed_window(
         spread = min(spread, wider) if half == 5 else wider
         normal, offset, _ = _fit_columns(scene.columns(inside))
     area = _window_pixels(scene, seed, 5)
-    ratio = scene.relative_error(normal, offset, area) / scene.relative.take(area)
+    ratio = scene.relative_error(normal, offset, area) / scene.relative_at(area)
     ratio = ratio[np.abs(ratio) <= k].astype(np.float64)
     measured = float(np.sqrt(np.sum(ratio**2) / max(len(ratio) - 3, 1)))
     return normal, offset, measured

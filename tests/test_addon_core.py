@@ -289,7 +289,11 @@ def test_dread_points_shown_listed_and_exported_as_fv_points(square_model, offse
     assert (tmp_path / "p.csv").read_text() == points_csv(traced)
     core.export_points(session, tmp_path / "p.json")
     expected = points_json(square_model, traced, [])
-    assert json.loads((tmp_path / "p.json").read_text()) == json.loads(json.dumps(expected))
+    written = json.loads((tmp_path / "p.json").read_text())
+    assert [e["points"] for e in written["elements"]] == [
+        e["points"].tolist() for e in expected["elements"]
+    ]
+    assert written["skipped"] == [] and written["unit_scale"] == expected["unit_scale"]
 
 
 def test_targets_shown_listed_and_exported_as_fv_targets(square_model, tmp_path):

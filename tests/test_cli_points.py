@@ -127,12 +127,12 @@ def test_elements_can_be_given_in_one_or_several_options(capsys):
 
 
 def test_geom_elements_say_why_in_the_listing(capsys):
-    path = shared_data("ifc/IOSfiles_539--rotated-studs--augmented.ifc")
-    assert main(["points", str(path), "--ifc-class", "IfcBeam"]) == 0
+    path = shared_data("ifc/IOSfiles_602--wall--missing-subtraction--augmented.ifc")
+    assert main(["points", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "geom" in out and "its Body is an IfcBooleanClippingResult" in out
+    assert "geom" in out and "has openings (IfcRelVoidsElement)" in out
     assert re.search(
-        r"19 elements \(brep 0, mapped 0, extrusion 16, tessellation 0, geom 3\), 0 skipped", out
+        r"3 elements \(brep 0, mapped 0, extrusion 0, tessellation 0, geom 3\), 0 skipped", out
     )
 
 

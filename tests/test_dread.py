@@ -2,8 +2,9 @@
 
 For every element with a body in the real exports (../shared/data/ifc) and the sample models,
 each traced point lies within 1e-6 m of a vertex of ``ifcopenshell.geom`` (world coordinates,
-metres) and, for unclipped elements, the two vertex sets are equal. The item kinds the real
-files lack (indexed poly-curves, profiles with voids, Breps with voids, PnIndex, mirrored
+metres) and every geom vertex within 1e-6 m of a traced point: the two vertex sets are equal,
+for clipped elements (DDS-CAD's IfcBooleanClippingResults, traced by fv_bim.clip) too. The
+item kinds the real files lack (indexed poly-curves, profiles with voids, Breps with voids, PnIndex, mirrored
 and non-uniform mappings) are built here and proved the same way.
 """
 
@@ -28,7 +29,7 @@ from fv_bim.dread import (
     trace_element,
     trace_model,
 )
-from fv_bim.model import open_model, placement_matrix
+from fv_bim.model import axis_placement_matrix, open_model, placement_matrix
 from fv_vision.errors import ElementError
 
 TOLERANCE = 1e-6  # metres
@@ -38,7 +39,7 @@ TOLERANCE = 1e-6  # metres
 EXPECTED_SOURCES = {
     "IOS_bonsai-test_geolocation-mapconversion-angle.ifc": {"tessellation": 8},
     "IOSfiles_487.ifc": {"brep": 10, "extrusion": 4, "geom": 4},
-    "IOSfiles_539--rotated-studs--augmented.ifc": {"extrusion": 369, "geom": 56},
+    "IOSfiles_539--rotated-studs--augmented.ifc": {"extrusion": 425},
     "IOSfiles_539--rotated-studs--minimal-reproducible--augmented.ifc": {"extrusion": 12},
     "IOSfiles_602--wall--missing-subtraction--augmented.ifc": {"extrusion": 2, "geom": 3},
     "IOSfiles_TestModel_IFC4Add2.ifc": {"mapped": 9, "extrusion": 16, "tessellation": 2, "geom": 5},
@@ -97,7 +98,7 @@ def cross_check(model, traced: list[ElementPoints]) -> None:
         for e in group:
             label = f"{model.path.name} {e.global_id} {e.ifc_class} ({e.source})"
             geom = vertices[model.by_guid(e.global_id).id()]
-            assert_same_vertices(e.points, geom, equal=not e.clipped, label=label)
+            assert_same_vertices(e.points, geom, equal=True, label=label)
 
 
 def model_files() -> list:
@@ -133,7 +134,7 @@ def test_every_traced_point_is_an_ifcopenshell_vertex(path):
         assert counts and "geom" not in counts
 
 
-def test_the_dds_cad_frame_traces_its_plain_members_and_gives_clipped_ones_to_geom():
+def test_the_dds_cad_frame_traces_every_member_the_clipped_ones_through_their_clips():
     model, products, skipped = traced_products(
         shared_data("ifc/IOSfiles_539--rotated-studs--augmented.ifc")
     )
@@ -144,8 +145,33 @@ def test_the_dds_cad_frame_traces_its_plain_members_and_gives_clipped_ones_to_ge
         "IfcBeam": 19,
     }
     clipped = [e for e in traced if e.clipped]
-    assert len(clipped) == 56 and all(e.source == "geom" for e in clipped)
-    assert all("IfcBooleanClippingResult" in e.reason for e in clipped)
+    assert len(clipped) == 56 and {(e.source, e.reason) for e in clipped} == {("extrusion", "")}
+    # 56 bodies, 88 clips: 32 of them cut what another clip left.
+    clips = Counter(
+        step
+        for e in clipped
+        for chain in e.traces
+        for step, kind in chain[3:]
+        if kind == "IfcBooleanClippingResult"
+    )
+    assert len(clips) == 88
+    cut_elements = 0
+    for e in clipped:
+        kinds = [[kind for _, kind in chain[3:]] for chain in e.traces]
+        # Most clips cut the extrusion somewhere (a noggin cut at both ends keeps none of its
+        # corners); some only meet it at an end face and leave its corners as they are.
+        cut = [k for k in kinds if k[-1] == "IfcPlane"]
+        kept = [k for k in kinds if k[-1] != "IfcPlane"]
+        cut_elements += bool(cut)
+        assert all(
+            k[-3:] == ["IfcBooleanClippingResult", "IfcHalfSpaceSolid", "IfcPlane"] for k in cut
+        )
+        assert all(
+            k[0] == "IfcBooleanClippingResult"
+            and k[-2:] == ["IfcExtrudedAreaSolid", "IfcRectangleProfileDef"]
+            for k in kept
+        )
+    assert cut_elements >= 30
     assert all(reason.startswith("has no Body representation") for _, reason in skipped)
     assert {model.by_guid(g).is_a() for g, _ in skipped} == {
         "IfcElementAssembly",
@@ -155,18 +181,48 @@ def test_the_dds_cad_frame_traces_its_plain_members_and_gives_clipped_ones_to_ge
 
 
 def test_a_clipped_stud_is_its_clipped_solid_not_the_uncut_extrusion():
-    """What the camera sees of a clipped stud is the cut face: geom's vertices, not the box."""
+    """What the camera sees of a clipped stud is the cut face: the clipped trace, equal to
+    geom's vertices, never the uncut box; its cut points lie on the clipping planes."""
     model = open_model(shared_data("ifc/IOSfiles_539--rotated-studs--augmented.ifc"))
-    stud = next(
+    studs = [
         e
         for e in model.file.by_type("IfcMember")
         if body_representation(e).RepresentationType == "Clipping"
-    )
-    points = trace_element(model, stud)
-    assert points.source == "geom" and points.clipped
-    uncut = dread._Tracer(model)._item(body_representation(stud).Items[0].FirstOperand)
-    uncut_world = uncut.moved(placement_matrix(model, stud)).points
-    assert cKDTree(points.points).query(uncut_world)[0].max() > 0.001
+    ]
+    vertices = geom_vertices(model, studs)
+    changed = 0
+    for stud in studs:
+        points = trace_element(model, stud)
+        assert points.source == "extrusion" and points.clipped
+        assert_same_vertices(points.points, vertices[stud.id()], equal=True, label=stud.GlobalId)
+        operand = body_representation(stud).Items[0]
+        while operand.is_a("IfcBooleanClippingResult"):
+            operand = operand.FirstOperand
+        matrix = placement_matrix(model, stud)
+        uncut = dread._Tracer(model)._item(operand).moved(matrix).points
+        if cKDTree(vertices[stud.id()]).query(uncut)[0].max() > 0.001:  # the clip cuts it
+            assert cKDTree(points.points).query(uncut)[0].max() > 0.001
+            changed += 1
+        for point, chain in zip(points.points, points.traces, strict=True):
+            if chain[-1][1] == "IfcPlane":
+                plane = model.file.by_id(chain[-1][0]).Position
+                frame = matrix @ axis_placement_matrix(plane, model.unit_scale)
+                assert abs((point - frame[:3, 3]) @ frame[:3, 2]) < 1e-12
+    assert changed >= 3
+
+
+def test_the_sema_wall_clip_that_a_bounded_half_space_crosses_stays_geom():
+    """602's wall is cut by two IfcPolygonalBoundedHalfSpaces and a half-space; the first
+    boundary ends 1.2 mm short of the part of the wall its plane takes away, which no plain
+    planar clip reproduces, so IfcOpenShell builds the wall (its openings cut it too)."""
+    model = open_model(shared_data("ifc/IOSfiles_602--wall--missing-subtraction--augmented.ifc"))
+    (wall,) = model.file.by_type("IfcWallStandardCase")
+    mesh = dread._Tracer(model).representation(body_representation(wall))
+    assert isinstance(mesh, dread._Geom) and mesh.clipped
+    assert "IfcPolygonalBoundedHalfSpace #590 cuts across the solid" in mesh.reason
+    points = trace_element(model, wall)
+    assert (points.source, points.clipped) == ("geom", True)
+    assert "has openings" in points.reason
 
 
 def test_brep_chains_follow_figure_5_down_to_the_cartesian_point():
@@ -523,3 +579,118 @@ def test_synthetic_items_of_every_trace_match_geom(tmp_path):
     outer_normal = np.cross(*(with_voids.faces[0].loops[0][1:3] - with_voids.faces[0].loops[0][0]))
     inner_normal = np.cross(*(inner[1:3] - inner[0]))
     assert np.dot(outer_normal, inner_normal) < 0  # Orientation .F. reverses the void's loops
+
+
+def build_clips(path: Path) -> list[str]:
+    """Members whose bodies are clips of extrusions, in the member's own (rotated) frame:
+
+    0. an L-profile with a hole, cut straight across its height: the cap is an L with a hole;
+    1. the same L cut along its length by x + y = 250, taking the corner away: each L-shaped
+       face falls into two pieces and the cut leaves two cap loops;
+    2. a clip of a clip, AgreementFlag .T. then .F.: a board with a sloped top and a mitre;
+    3. a board cut by a plane through two of its edges (points on the plane kept as they are);
+    4. a polygonal-bounded half-space whose boundary holds all it takes (a plain cut);
+    5. a polygonal-bounded half-space whose boundary misses the board (no cut at all).
+    """
+    b = Builder()
+    f = b.f
+    outline = [(0, 0), (300, 0), (300, 89), (89, 89), (89, 200), (0, 200)]
+    l_curve = f.createIfcPolyline([b.point2(*p) for p in [*outline, outline[0]]])
+    hole = f.createIfcPolyline(
+        [b.point2(*p) for p in [(20, 20), (20, 60), (60, 60), (60, 20), (20, 20)]]
+    )
+    l_profile = f.createIfcArbitraryProfileDefWithVoids("AREA", None, l_curve, [hole])
+    board = f.createIfcRectangleProfileDef("AREA", None, None, 38.0, 89.0)
+
+    def solid(profile, depth=420.0):
+        return f.createIfcExtrudedAreaSolid(
+            profile, b.placement3(), f.createIfcDirection((0.0, 0.0, 1.0)), depth
+        )
+
+    def plane(xyz, axis, ref=None):
+        return f.createIfcPlane(b.placement3(xyz, axis, ref))
+
+    def cut(operand, space):
+        return f.createIfcBooleanClippingResult("DIFFERENCE", operand, space)
+
+    across = f.createIfcHalfSpaceSolid(plane((0, 0, 250), (0.05, 0.02, 1.0)), False)
+    b.member(cut(solid(l_profile), across), "Clipping")
+    corner = f.createIfcHalfSpaceSolid(plane((125, 125, 0), (1, 1, 0), (0, 0, 1)), True)
+    b.member(cut(solid(l_profile), corner), "Clipping")
+    slope = f.createIfcHalfSpaceSolid(plane((0, 0, 380), (0.3, 0.0, 1.0)), False)
+    mitre = f.createIfcHalfSpaceSolid(plane((0, 0, 20), (0.0, 0.6, -1.0)), True)
+    b.member(cut(cut(solid(board), slope), mitre), "Clipping")
+    through_edges = f.createIfcHalfSpaceSolid(plane((19, 0, 420), (420, 0, -38)), False)
+    b.member(cut(solid(board), through_edges), "Clipping")
+    box = [(-100, -100), (100, -100), (100, 100), (-100, 100), (-100, -100)]
+    clear = [(300, 300), (400, 300), (400, 400), (300, 400), (300, 300)]
+    for boundary in (box, clear):
+        bounded = f.createIfcPolygonalBoundedHalfSpace(
+            plane((0, 0, 300), (0, 0.4, 1)),
+            False,
+            b.placement3(),
+            f.createIfcPolyline([b.point2(*p) for p in boundary]),
+        )
+        b.member(cut(solid(board), bounded), "Clipping")
+    f.write(str(path))
+    return b.members
+
+
+def _volume_of_faces(faces, origin) -> float:
+    """The volume a closed set of planar faces (loops of (K, 3) corners) bounds; ``origin``
+    a point near them (the model is 360 km out: from the world origin the sum cancels)."""
+    total = 0.0
+    for face in faces:
+        moved = [loop - origin for loop in face]
+        area = sum(0.5 * np.cross(loop, np.roll(loop, -1, axis=0)).sum(axis=0) for loop in moved)
+        total += float(moved[0][0] @ area) / 3.0
+    return total
+
+
+def test_synthetic_clips_match_geom_points_and_volumes(tmp_path):
+    members = build_clips(tmp_path / "clips.ifc")
+    model = open_model(tmp_path / "clips.ifc")
+    traced, skipped = trace_model(model, elements=members)
+    assert not skipped and all(e.source == "extrusion" and e.clipped for e in traced)
+    cross_check(model, traced)
+    elements = [model.by_guid(g) for g in members]
+    iterator = ifcopenshell.geom.iterator(geom_settings(), model.file, 1, include=elements)
+    assert iterator.initialize()
+    volumes, origins = {}, {e.global_id: e.points[0] for e in traced}
+    while True:
+        shape = iterator.get()
+        verts = np.asarray(shape.geometry.verts, dtype=float).reshape(-1, 3)
+        triangles = verts[np.asarray(shape.geometry.faces).reshape(-1, 3)] - origins[shape.guid]
+        volumes[shape.guid] = float(
+            np.einsum("ij,ij->i", triangles[:, 0], np.cross(triangles[:, 1], triangles[:, 2])).sum()
+            / 6.0
+        )
+        if not iterator.next():
+            break
+    for e in traced:
+        faces = [face.loops for face in e.faces]
+        volume = _volume_of_faces(faces, e.points[0])
+        assert volume == pytest.approx(volumes[e.global_id], rel=1e-9, abs=1e-15), e.name
+        # Closed: every edge of every loop is walked once each way.
+        edges = Counter()
+        index = {tuple(p): i for i, p in enumerate(np.round(e.points, 9).tolist())}
+        for face in faces:
+            for loop in face:
+                ids = [index[tuple(p)] for p in np.round(loop, 9).tolist()]
+                edges.update(zip(ids, ids[1:] + ids[:1], strict=True))
+        assert all(edges[(b, a)] == n for (a, b), n in edges.items()), e.name
+    l_across, l_corner, mitred, edged, bounded, missed = traced
+    # The L's bottom and the cut's cap keep the hole; 6 sides of the L, 4 of the hole.
+    assert [len(face.loops) for face in l_across.faces].count(2) == 2
+    assert len(l_across.faces) == 12 and len(l_across.points) == 20
+    # Two tips of the L: caps of 4 and 3 corners, each cap in two pieces, 5 sides, 2 cuts.
+    assert len(l_corner.points) == 14 and len(l_corner.faces) == 11
+    assert len(mitred.points) == 6  # the mitre and the slope meet on the board's far face
+    assert len(edged.points) == 6  # a wedge: its cut runs through two of the box's edges
+    assert sum(chain[-1][1] == "IfcPlane" for chain in edged.traces) == 0  # no new points
+    board = 0.038 * 0.089 * 0.42
+    assert _volume_of_faces([f.loops for f in missed.faces], missed.points[0]) == pytest.approx(
+        board, rel=1e-9
+    )
+    assert not any(chain[-1][1] == "IfcPlane" for chain in missed.traces)
+    assert sum(chain[-1][1] == "IfcPlane" for chain in bounded.traces) == 4

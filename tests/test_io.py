@@ -93,3 +93,24 @@ def test_a_wrong_ifc_suffix_is_refused_at_once_by_its_own_name(tmp_path):
     assert done.returncode == 2
     assert done.stderr == f"error: {tmp_path / 'out.txt'}: the output IFC must be a .ifc file.\n"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_arrays_are_written_exactly_and_a_nan_is_refused_with_nothing_written(tmp_path):
+    """fv points --json writes numpy arrays by orjson: numbers round-trip exactly."""
+    import json
+
+    import numpy as np
+
+    from fv_vision.output import write_json_arrays
+
+    rng = np.random.default_rng(1)
+    points = rng.normal(scale=1e6, size=(50, 3)) * np.float64(1 / 3)
+    out = tmp_path / "p.json"
+    write_json_arrays(out, {"elements": [{"points": points, "name": "Stendere"}]})
+    read = json.loads(out.read_text())
+    assert np.array_equal(np.array(read["elements"][0]["points"]), points)
+    assert read["elements"][0]["name"] == "Stendere"
+    points[3, 1] = np.nan
+    with pytest.raises(OutputError, match="p2.json: holds a number that is not finite"):
+        write_json_arrays(tmp_path / "p2.json", {"elements": [{"points": points}]})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.json"]

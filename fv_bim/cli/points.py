@@ -57,7 +57,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fv_vision.output import check_output_path, write_json, write_text
+    from fv_vision.output import check_output_path, write_json_arrays, write_text
 
     from ..dread import points_csv, points_json, trace_model
     from ..model import open_model
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
             print(format_listing(model, traced, skipped, trace=args.trace))
         print(summary_line(model, traced, skipped, seconds))
         if args.json:
-            write_json(args.json, points_json(model, traced, skipped), inputs=(path,))
+            write_json_arrays(args.json, points_json(model, traced, skipped), inputs=(path,))
         elif args.csv:
             write_text(args.csv, points_csv(traced), inputs=(path,))
     return 0

@@ -8,7 +8,7 @@ The house: ten wall panels (the sample rectangle frame, 1.6 x 0.8 m, two rails a
 studs of 89 mm boards) on the four sides of a 5.6 x 3.8 m rectangle, with stakes on the
 floor in front and on posts behind the panels along each side (the model's stake annotations). A capture stands 1.8 m in
 front of one panel, walked a little to the side and raised, and sees the panels of that side
-it has in view; two of the panels are built wrong (shifted 25 mm, turned 1.5°). The captures
+it has in view; two of the panels are built wrong (shifted 45 mm, turned 3°; the tolerance is 30 mm). The captures
 are simulated once (``fv_bim.simulate``) and checked by :func:`fv_bim.batch.run_batch` with
 local processes and with a ``distributed.LocalCluster`` of the same number of workers, each
 run from an empty cache, in the same run of this script (speed is a ratio between them, and
@@ -52,8 +52,9 @@ SIDES = (
     ("W", 2, (0.0, 3.6), 270.0),
 )
 #: The panels built wrong: (side, index) -> (shift along the side, metres; turn in the face, °).
-WRONG = {("S", 1): (0.025, 0.0), ("N", 0): (0.0, 1.5)}
+WRONG = {("S", 1): (0.045, 0.0), ("N", 0): (0.0, 3.0)}
 DISTANCE = 1.8
+TOLERANCE = "30mm"
 IMAGE = (424, 240)
 FUSION_IMAGE = (640, 360)
 
@@ -187,7 +188,7 @@ def simulate_day(
             shift, turn = WRONG[(side, index)]
             along = _turn(dict((s, h) for s, _, _, h in SIDES)[side])[:3, 0]
             moves.append(Move(guid, shift=tuple(along * shift), rotate_deg=turn))
-    entries = []
+    entries, truth = [], {}
     for n in range(count):
         side, index, guid = order[n % len(order)]
         yaw = (-12.0, 0.0, 12.0)[(n // len(order)) % 3]
@@ -207,11 +208,43 @@ def simulate_day(
             )
         name = f"c{n:03d}_{side}{index + 1}.npz"
         write_simulation(seen, folder / name)
+        truth.update(_true_deviations(seen))
         entries.append({"capture": name, "obs": name.replace(".npz", ".obs.csv")})
     manifest = folder / "manifest.json"
     relative = os.path.relpath(Path(model_path).resolve(), folder.resolve())
-    write_json(manifest, {"model": str(relative), "tolerance": "20mm", "captures": entries})
+    # 30 mm: at 424 x 240 from 1.8 m a pixel is 8 mm, so a check's 95 % band is 10-30 mm and
+    # a 20 mm tolerance leaves most members INCONCLUSIVE (neither proved in nor out).
+    write_json(manifest, {"model": str(relative), "tolerance": TOLERANCE, "captures": entries})
+    write_json(folder / "truth.json", truth)
     return manifest
+
+
+def _true_deviations(seen) -> dict[str, float]:
+    """GlobalId -> how far the simulated as-built corners of each element and member lie from
+    their planned ones (the largest, metres): the deviation a check should find."""
+    found = {}
+    for element in seen.elements:
+        pairs = [(element.global_id, element.planned_loops, element.as_built_loops)]
+        pairs += [(m.global_id, m.loops(m.planned), m.loops(m.as_built)) for m in element.members]
+        for guid, planned, built in pairs:
+            apart = [
+                np.linalg.norm(b - a, axis=1).max() for a, b in zip(planned, built, strict=True)
+            ]
+            found[guid] = float(max(apart))
+    return found
+
+
+def verdicts_against_truth(result, truth: dict[str, float]) -> dict:
+    """Per verdict: how many elements got it and the range of their true deviations (mm)."""
+    rows: dict[str, list[float]] = {}
+    for element in result.elements:
+        rows.setdefault(element.deviation.verdict, []).append(
+            1000 * truth.get(element.global_id, 0.0)
+        )
+    return {
+        verdict: {"elements": len(values), "true_mm_min": min(values), "true_mm_max": max(values)}
+        for verdict, values in sorted(rows.items())
+    }
 
 
 def _in_view(model, guid: str, camera) -> bool:
@@ -265,11 +298,18 @@ def timed_batch(manifest: Path, out: Path, **how) -> dict:
     from fv_bim.batch import run_batch
 
     out.parent.mkdir()
+    load = os.getloadavg()[0]
     with PeakMemory() as memory:
         start = time.perf_counter()
         result = run_batch(manifest, out=out, progress=False, **how)
         seconds = time.perf_counter() - start
-    return {"seconds": seconds, "peak_mb": memory.peak / 2**20, "result": result}
+    return {
+        "seconds": seconds,
+        "peak_mb": memory.peak / 2**20,
+        "result": result,
+        # The 1-minute load average before and after: other work on the machine shows here.
+        "load": (load, os.getloadavg()[0]),
+    }
 
 
 def three_views(
@@ -342,6 +382,7 @@ def speed_rows(args, house: Path, panels: dict, folder: Path) -> None:
     start = time.perf_counter()
     everything = simulate_day(house, panels, day, max(args.captures), frames=args.frames)
     simulated = time.perf_counter() - start
+    truth = json.loads((day / "truth.json").read_text())
     for count in args.captures:  # the first ``count`` captures of the day
         data = json.loads(everything.read_text())
         manifest = day / f"manifest{count}.json"
@@ -364,10 +405,10 @@ def speed_rows(args, house: Path, panels: dict, folder: Path) -> None:
                 "dask_per_min": 60 * count / dask["seconds"],
                 "dask_peak_mb": dask["peak_mb"],
                 "dask_over_local": dask["seconds"] / local["seconds"],
+                "local_load_before_after": local["load"],
+                "dask_load_before_after": dask["load"],
                 "elements": len(local["result"].elements),
-                "failed_elements": sum(
-                    e.deviation.verdict != "PASS" for e in local["result"].elements
-                ),
+                "verdicts": verdicts_against_truth(local["result"], truth),
                 "same_results": same,
             }
         )
@@ -386,6 +427,13 @@ def speed_rows(args, house: Path, panels: dict, folder: Path) -> None:
             f"{r['dask_peak_mb']:>8.0f} {r['dask_over_local']:>10.2f} "
             f"{r['time_over_first']:>5.2f} {r['captures_over_first']:>5.1f} {r['same_results']}"
         )
+    print(f"\nverdicts at {TOLERANCE} (true deviation of the elements that got each, mm):")
+    for r in rows:
+        got = ", ".join(
+            f"{verdict} {v['elements']} ({v['true_mm_min']:.0f}-{v['true_mm_max']:.0f})"
+            for verdict, v in r["verdicts"].items()
+        )
+        print(f"{r['captures']:>8} captures: {got}")
     write_json(RESULTS / "batch_speed.json", {"machine_cores": _cores(), "rows": rows})
 
 
