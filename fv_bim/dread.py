@@ -72,6 +72,7 @@ from fv_vision.errors import ElementError, ModelError
 from fv_vision.geometry import signed_area
 from fv_vision.transforms import apply, invert
 
+from . import attributes
 from .clip import ON_PLANE, NotClippable, clip_mesh, removed_part_vertices
 from .model import MAX_COORDINATE, Model, axis_placement_matrix, parts_of, placement_matrix
 
@@ -142,11 +143,13 @@ def body_representation(element) -> ifcopenshell.entity_instance | None:
         >>> body_representation(ifcopenshell.file(schema="IFC4").createIfcMember()) is None
         True
     """
-    shape = getattr(element, "Representation", None)
+    shape = attributes.REPRESENTATION(element) if element.is_a("IfcProduct") else None
     if shape is None:
         return None
-    for representation in shape.Representations:
-        if representation.RepresentationIdentifier == "Body" and representation.Items:
+    for representation in attributes.REPRESENTATIONS(shape):
+        if attributes.REPRESENTATION_IDENTIFIER(representation) == "Body" and attributes.ITEMS(
+            representation
+        ):
             return representation
     return None
 
@@ -370,7 +373,7 @@ class _Tracer:
                     "it subtracts openings"
                 )
             return _Outcome(geom=_Geom(reason, True))
-        prefix = (_step(element), _step(element.Representation), _step(body))
+        prefix = (_step(element), _step(attributes.REPRESENTATION(element)), _step(body))
         return _Outcome(points=_finish(element, moved, prefix))
 
     def cut_reason(self, element) -> _Cut | None:
@@ -633,7 +636,7 @@ def _missing_attribute(model: Model, entity) -> str | None:
 
 def _check_finite(points: np.ndarray) -> None:
     """Refuse points not finite or beyond :data:`fv_bim.model.MAX_COORDINATE` (:class:`_Broken`)."""
-    if len(points) and not np.all(np.abs(points) <= MAX_COORDINATE):
+    if len(points) and not np.abs(points).max() <= MAX_COORDINATE:  # NaN compares False
         raise _Broken(
             "has points that are not finite or farther than "
             f"{MAX_COORDINATE:.0e} m from the project origin after its units and placements; "
@@ -657,15 +660,17 @@ def _finish(element, mesh: _Mesh, prefix: Chain) -> ElementPoints:
     unique, first = _weld(mesh.points)
     flat, bounds = mesh.layout or _layout(mesh.faces)
     corners = mesh.points[flat]
-    faces = [TracedFace(loops=tuple(corners[a:b] for a, b in face)) for face in bounds]
+    faces = [TracedFace(loops=tuple([corners[a:b] for a, b in face])) for face in bounds]
+    # map() rather than a generator: these run by the hundred thousand on a large model.
+    traces = tuple(map(prefix.__add__, map(mesh.traces.__getitem__, first.tolist())))
     return ElementPoints(
-        global_id=element.GlobalId,
+        global_id=attributes.GLOBAL_ID(element),
         ifc_class=element.is_a(),
-        name=element.Name,
+        name=attributes.NAME(element),
         source=mesh.kind,
         points=unique,
         faces=tuple(faces),
-        traces=tuple(prefix + mesh.traces[i] for i in first),
+        traces=traces,
         clipped=mesh.clipped,
     )
 
@@ -689,13 +694,13 @@ def _weld(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if len(points) == 0:
         return points.reshape(0, 3), np.zeros(0, dtype=int)
     keys = np.round(points / WELD).astype(np.int64)
-    if len(points) <= 256:  # a dict beats np.unique's set-up on the usual few dozen points
-        seen: dict[tuple, int] = {}
-        for index, key in enumerate(map(tuple, keys.tolist())):
-            seen.setdefault(key, index)
-        first = np.fromiter(seen.values(), dtype=np.intp, count=len(seen))
-        if len(first) == len(points):
-            return points, first
+    count = len(points)
+    if count <= 256:  # a dict beats np.unique's set-up on the usual few dozen points
+        # Filled from the last point back, so each key keeps its first index.
+        seen = dict(zip(map(tuple, reversed(keys.tolist())), range(count - 1, -1, -1), strict=True))
+        if len(seen) == count:
+            return points, np.arange(count)
+        first = np.array(sorted(seen.values()), dtype=np.intp)
     else:
         keys = np.ascontiguousarray(keys)
         _, first = np.unique(keys.view(np.dtype((np.void, 24))).ravel(), return_index=True)
@@ -710,7 +715,7 @@ def _extrusion(solid, scale: float, shared: dict | None = None) -> _Mesh:
     """``shared``: profile loops and Position matrices by step id, for profiles and
     placements that many solids of a file use (the caller's, per model)."""
     shared = {} if shared is None else shared
-    area, placed = solid.SweptArea, solid.Position
+    area, placed = attributes.SWEPT_AREA(solid), attributes.POSITION(solid)
     loops_and_chains = shared.get(area.id())
     if loops_and_chains is None:
         loops_and_chains = shared[area.id()] = _profile_loops(area, scale)
@@ -720,14 +725,14 @@ def _extrusion(solid, scale: float, shared: dict | None = None) -> _Mesh:
         position = shared.get(placed.id())
         if position is None:
             position = shared[placed.id()] = axis_placement_matrix(placed, scale)
-    dx, dy, dz = (*solid.ExtrudedDirection.DirectionRatios, 0.0, 0.0)[:3]
+    dx, dy, dz = (*attributes.DIRECTION_RATIOS(attributes.EXTRUDED_DIRECTION(solid)), 0.0, 0.0)[:3]
     norm = math.sqrt(dx * dx + dy * dy + dz * dz)
     if not norm > 0.0:
         raise _Broken(
             f"has #{solid.id()} IfcExtrudedAreaSolid with ExtrudedDirection "
             f"#{solid.ExtrudedDirection.id()} of zero length; expected a direction to extrude along"
         )
-    length = solid.Depth * scale / norm
+    length = attributes.DEPTH(solid) * scale / norm
     if dz < 0:  # keep loops counter-clockwise seen from outside
         loops = [loop[::-1] for loop in loops]
         chains = [chain[::-1] for chain in chains]
@@ -735,8 +740,7 @@ def _extrusion(solid, scale: float, shared: dict | None = None) -> _Mesh:
     count = len(flat)
     local = np.zeros((2 * count, 3))
     local[:count, :2] = flat
-    local[count:, :2] = flat
-    local[count:] += (dx * length, dy * length, dz * length)
+    local[count:] = local[:count] + np.array((dx * length, dy * length, dz * length))
     points = local if position is None else apply(position, local)
     head = (_step(solid),)
     traces = [head + chain for loop_chains in chains for chain in loop_chains]

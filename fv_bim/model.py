@@ -40,6 +40,8 @@ import numpy as np
 
 from fv_vision.errors import ElementError, FvWarning, ModelError
 
+from . import attributes
+
 __all__ = [
     "Model",
     "open_model",
@@ -73,9 +75,12 @@ MAX_COORDINATE = 1e9
 _SPF_MAGIC = b"ISO-10303-21"
 _SPF_END = b"END-ISO-10303-21"
 _TAIL_BYTES = 4096
-_STRING_OR_COMMENT = re.compile(rb"'(?:[^']|'')*'|/\*.*?\*/", re.DOTALL)
-_DEFINED = re.compile(rb"(?:^|;)\s*#(\d+)\s*=")  # an instance begins the text or follows one
-_REFERENCE = re.compile(rb"#(\d+)(?!\d|\s*=)")
+# A quoted string ('' is a quote inside it; the loop unrolled, which is faster) or a comment.
+_STRING_OR_COMMENT = re.compile(rb"'[^']*(?:''[^']*)*'|/\*.*?\*/", re.DOTALL)
+# With strings and comments blanked, "#id =" is only ever an instance's start: a reference in
+# the parameters is followed by a comma or a bracket.
+_DEFINED = re.compile(rb"#(\d+)\s*=")
+_ID = re.compile(rb"#(\d+)")  # every id, defined or referenced
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -237,7 +242,7 @@ def placement_matrix(model: Model, product_or_placement) -> np.ndarray:
             f"placement_matrix: expected an IFC product or placement, got {type(entity).__name__}."
         )
     if entity.is_a("IfcProduct"):
-        entity = entity.ObjectPlacement
+        entity = attributes.OBJECT_PLACEMENT(entity)
         if entity is None:
             return np.eye(4)
     if entity.is_a("IfcPlacement"):
@@ -307,25 +312,27 @@ def axis_placement_matrix(placement, unit_scale: float) -> np.ndarray:
         >>> axis_placement_matrix(lying, 0.001).round(12).tolist()
         [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 2.0], [0.0, 0.0, 0.0, 1.0]]
     """
-    location = placement.Location
+    kind = placement.is_a()
+    location = attributes.LOCATION(placement) if placement.is_a("IfcPlacement") else None
     if location is None:
         raise ElementError(
-            f"#{placement.id()}: {placement.is_a()} has no Location; expected an IfcCartesianPoint."
+            f"#{placement.id()}: {kind} has no Location; expected an IfcCartesianPoint."
         )
-    if not location.is_a("IfcCartesianPoint"):
+    if location.is_a() != "IfcCartesianPoint":
         raise ElementError(
-            f"#{placement.id()}: {placement.is_a()} located by {location.is_a()} is not supported; "
+            f"#{placement.id()}: {kind} located by {location.is_a()} is not supported; "
             "expected an IfcCartesianPoint."
         )
-    coordinates = (*location.Coordinates, 0.0, 0.0)[:3]
-    if placement.is_a("IfcAxis2Placement2D"):
+    coordinates = (*attributes.COORDINATES(location), 0.0, 0.0)[:3]
+    ratios = attributes.DIRECTION_RATIOS
+    if kind == "IfcAxis2Placement2D":
         z = (0.0, 0.0, 1.0)
-        ref = placement.RefDirection
-        x = (*ref.DirectionRatios[:2], 0.0) if ref is not None else (1.0, 0.0, 0.0)
-    elif placement.is_a("IfcAxis2Placement3D"):
-        axis, ref = placement.Axis, placement.RefDirection
-        z = axis.DirectionRatios if axis is not None else (0.0, 0.0, 1.0)
-        x = ref.DirectionRatios if ref is not None else (1.0, 0.0, 0.0)
+        ref = attributes.REF_DIRECTION_2D(placement)
+        x = (*ratios(ref)[:2], 0.0) if ref is not None else (1.0, 0.0, 0.0)
+    elif kind == "IfcAxis2Placement3D":
+        axis, ref = attributes.AXIS(placement), attributes.REF_DIRECTION_3D(placement)
+        z = ratios(axis) if axis is not None else (0.0, 0.0, 1.0)
+        x = ratios(ref) if ref is not None else (1.0, 0.0, 0.0)
     else:
         raise ElementError(
             f"#{placement.id()}: {placement.is_a()} is not supported; "
@@ -381,11 +388,10 @@ def _object_placement(model: Model, placement) -> np.ndarray:
             _placements_up(placement, where=model.path.name)  # raises, naming the problem
         seen.add(key)
         pending.append(step)
-        step = step.PlacementRelTo if step.is_a("IfcLocalPlacement") else None
+        step = attributes.PLACEMENT_REL_TO(step) if step.is_a("IfcLocalPlacement") else None
     for step in reversed(pending):
-        with np.errstate(over="ignore", invalid="ignore"):  # refused just below
-            matrix = _own_placement(model, step, matrix)
-        if not np.all(np.abs(matrix) <= MAX_COORDINATE):
+        matrix = _own_placement(model, step, matrix)
+        if not np.abs(matrix).max() <= MAX_COORDINATE:  # NaN compares False: refused too
             raise ElementError(
                 f"{model.path.name}: #{step.id()} {step.is_a()} (with the placements it is "
                 "relative to) puts its products at coordinates that are not finite or farther "
@@ -399,14 +405,21 @@ def _object_placement(model: Model, placement) -> np.ndarray:
 def _own_placement(model: Model, placement, parent: np.ndarray | None) -> np.ndarray:
     if not placement.is_a("IfcLocalPlacement"):
         return _other_placement(model, placement)
-    relative = placement.RelativePlacement
+    relative = attributes.RELATIVE_PLACEMENT(placement)
     if relative is None:
         raise ElementError(
             f"{model.path.name}: #{placement.id()} IfcLocalPlacement has no RelativePlacement; "
             "expected an IfcAxis2Placement."
         )
     local = axis_placement_matrix(relative, model.unit_scale)
-    return local if parent is None else parent @ local
+    if parent is None:
+        return local
+    # The parent is bounded (checked) and the rotation's entries are at most 1: a bounded
+    # translation cannot overflow. A wild one may; the caller refuses what comes out.
+    if np.abs(local[:3, 3]).max() <= MAX_COORDINATE:
+        return parent @ local
+    with np.errstate(over="ignore", invalid="ignore"):
+        return parent @ local
 
 
 def _other_placement(model: Model, placement) -> np.ndarray:
@@ -450,7 +463,7 @@ def _repairs(path: Path, ifc: ifcopenshell.file) -> str:
     defined = [int(i) for i in _DEFINED.findall(text)]
     unique = set(defined)
     held = _entity_count(ifc)
-    undefined = {int(i) for i in _REFERENCE.findall(text)} - unique
+    undefined = {int(i) for i in set(_ID.findall(text))} - unique
     found = [
         f"{count} {one if count == 1 else many}"
         for count, one, many in (

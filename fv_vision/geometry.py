@@ -37,8 +37,11 @@ def signed_area(loop: np.ndarray) -> float:
     >>> signed_area(np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]]))
     -1.0
     """
-    x, y = np.asarray(loop, np.float64)[:, 0], np.asarray(loop, np.float64)[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    loop = np.asarray(loop, np.float64)
+    x, y = loop[:, 0], loop[:, 1]
+    # np.roll(., -1) by concatenation: the same numbers, a fifth of the cost on short loops.
+    x1, y1 = np.concatenate((x[1:], x[:1])), np.concatenate((y[1:], y[:1]))
+    return 0.5 * float(np.dot(x, y1) - np.dot(x1, y))
 
 
 def newell_normal(loop: np.ndarray) -> np.ndarray:

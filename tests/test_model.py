@@ -216,3 +216,25 @@ def test_placement_cycle_and_endless_chain_are_refused_not_recursed():
         deep = f.createIfcLocalPlacement(deep, where)
     with pytest.raises(ElementError, match=f"deeper than {MAX_PLACEMENT_DEPTH}"):
         placement_chain(f.createIfcMember(ObjectPlacement=deep))
+
+
+def test_fast_attribute_readers_read_the_same_index_in_every_schema():
+    """fv_bim.attributes reads attributes by index: the index must be the attribute's in
+    IFC2X3, IFC4 and IFC4X3, and the reads equal IfcOpenShell's by name on a real file."""
+    import ifcopenshell.ifcopenshell_wrapper as wrapper
+
+    from fv_bim import attributes
+
+    for schema in ("IFC2X3", "IFC4", "IFC4X3_ADD2"):
+        declarations = wrapper.schema_by_name(schema)
+        for entity, name, index in attributes.READERS.values():
+            names = [a.name() for a in declarations.declaration_by_name(entity).all_attributes()]
+            assert names.index(name) == index, (schema, entity, name)
+    model = open_model(shared_data("ifc/IOSfiles_602--wall--missing-subtraction--augmented.ifc"))
+    checked = 0
+    for key, (entity, name, _) in attributes.READERS.items():
+        reader = getattr(attributes, key)
+        for instance in model.file.by_type(entity):
+            assert reader(instance) == getattr(instance, name), (key, instance)
+            checked += 1
+    assert checked > 200

@@ -55,6 +55,10 @@ SIDES = (
 WRONG = {("S", 1): (0.045, 0.0), ("N", 0): (0.0, 3.0)}
 DISTANCE = 1.8
 TOLERANCE = "30mm"
+#: Stake targets of 6 cm radius: at 424 x 240 the default 3 cm is 2 px at 3 m, and the depth
+#: window round a 2 px disc beside a board reads the wall behind (the registration then leaves
+#: the stake out, with a warning).
+STAKE_RADIUS = 0.06
 IMAGE = (424, 240)
 FUSION_IMAGE = (640, 360)
 
@@ -194,7 +198,13 @@ def simulate_day(
         yaw = (-12.0, 0.0, 12.0)[(n // len(order)) % 3]
         matrix = camera_facing(model, guid, distance=DISTANCE, yaw_deg=yaw, height_offset=0.3)
         camera = CameraPose(
-            matrix, width=IMAGE[0], height=IMAGE[1], frames=frames, seed=seed + n, noise=True
+            matrix,
+            width=IMAGE[0],
+            height=IMAGE[1],
+            frames=frames,
+            seed=seed + n,
+            noise=True,
+            stake_radius=STAKE_RADIUS,
         )
         shown = [g for g in panels[side] if _in_view(model, g, camera)]
         with warnings.catch_warnings():

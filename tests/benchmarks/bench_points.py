@@ -31,7 +31,6 @@ import contextlib
 import io
 import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -215,7 +214,8 @@ def geom_all(path: Path, threads: int) -> int:
 
 def peak_mb(way: str, path: Path) -> float:
     """The peak resident memory (MB) of one run of ``way`` (``fv`` or ``geom``) on ``path``,
-    in a fresh Python process (its own interpreter and imports included)."""
+    in a fresh Python process (its interpreter and imports included: about 110 MB for
+    ``fv``, which imports FrameVision's modules, numpy and IfcOpenShell)."""
     done = subprocess.run(
         [sys.executable, __file__, "--peak-of", way, str(path)],
         capture_output=True,
@@ -231,7 +231,11 @@ def _run_for_peak(way: str, path: Path) -> None:
             fv_points_json(path, Path(folder) / "points.json")
         else:
             geom_all(path, os.cpu_count() or 1)
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    # VmHWM, this process's own high-water mark: getrusage's ru_maxrss carries the parent's
+    # peak across exec on Linux.
+    status = Path("/proc/self/status").read_text()
+    peak_kb = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("VmHWM"))
+    print(peak_kb / 1024)
 
 
 def whole_file(label: str, path: Path, repeats: int) -> dict:
@@ -318,6 +322,8 @@ def main(argv: list[str] | None = None) -> int:
             "write_s": written_s,
             "seconds": gen_s,
             "limit_s": LIMITS["generated"],
+            "fv_points_json_peak_mb": peak_mb("fv", path),
+            "geom_peak_mb": peak_mb("geom", path),
         }
         model = open_model(path)
         subset = model.file.by_type("IfcMember")[:2000]
@@ -353,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
         ("generated", f"generated {args.members} members, open + all"),
     ):
         row = results[key]
-        verdict = "ok" if row["seconds"] < row["limit_s"] else "TOO SLOW"
+        verdict = "ok" if row["seconds"] <= row["limit_s"] else "TOO SLOW"
         print(
             f"{label:<48} {row['elements']:>8} {row['seconds']:>8.2f} "
             f"{row['limit_s']:>6.0f}  {verdict}"
