@@ -9,8 +9,9 @@ vertex sets (outer loop and holes together), with the mean vertex error beside i
 machine of growing and of outlining one filtered frame (the paper's frames at 1.5 m and a
 2.4 x 1.2 m stud wall at 2.5 m, at 848x480 and 1280x720), beside OpenCV's connected
 components of the same image's valid pixels (a peer timed in the same run), and of the whole
-848x480 capture with filtering; Open3D's RANSAC ``segment_plane`` on the same frame's points is timed beside it
-when Open3D is installed (it is not a dependency of FrameVision).
+30-frame capture with filtering (targets: 300 ms at 1280x720); Open3D's RANSAC
+``segment_plane`` on the 848x480 frame's points is timed beside it when Open3D is installed (it
+is not a dependency of FrameVision).
 """
 
 from __future__ import annotations
@@ -142,10 +143,11 @@ def speed(repeats: int) -> list[dict]:
                 "frames": capture.frames,
             }
             row["grow_outline_ms"] = row["grow_ms"] + row["outline_ms"]
+            # The whole capture: filtering its 30 frames, growing and outlining.
+            row["capture_ms"] = median_ms(
+                partial(extract_frame, capture, seed), max(3, repeats // 5)
+            )
             if width == 848:
-                row["capture_ms"] = median_ms(
-                    partial(extract_frame, capture, seed), max(3, repeats // 5)
-                )
                 row.update(_open3d_ms(depth, intrinsics, repeats))
             rows.append(row)
     return rows
