@@ -56,6 +56,9 @@ ON_PLANE = 1e-9
 #: Faces and cap loops of less area (square metres) are slivers of the cut, dropped.
 _SLIVER = 1e-14
 
+#: Loops closer than this (metres) touch: containment allows it.
+_TOUCH = 1e-12
+
 Chain = tuple
 
 
@@ -252,7 +255,10 @@ class _Cut:
         if normal is None:
             corners = self.points[outer]
             normal = newell_normal(corners - corners[0])
-            normal = self.normals[key] = normal / math.sqrt(float(normal @ normal))
+            length = math.sqrt(float(normal @ normal))
+            if not length > 0.0:
+                raise NotClippable("a face of zero area (its corners on one line) is cut")
+            normal = self.normals[key] = normal / length
         return normal
 
     def _axes(self, outer: np.ndarray) -> np.ndarray:
@@ -298,16 +304,22 @@ def _with_holes(axes, coordinates, outers, holes) -> list[list[np.ndarray]]:
         raise NotClippable("a cut face turned inside out (a mis-oriented shell)")
     faces = [[np.array(outers[k])] for k in kept]
     for hole in holes:
-        probe = coordinates(int(hole[0])) @ axes.T
+        ring = shapely.Polygon([coordinates(int(i)) @ axes.T for i in hole])
         home = [
             n
             for n, k in enumerate(kept)
-            if len(kept) == 1 or shapely.Polygon(flat[k]).contains(shapely.Point(probe))
+            if len(kept) == 1 or _holds(shapely.Polygon(flat[k]), ring)
         ]
         if not home:
             raise NotClippable("a hole of a cut face lies in none of its pieces")
         faces[home[0]].append(hole)
     return faces
+
+
+def _holds(outer: shapely.Polygon, inner: shapely.Polygon) -> bool:
+    """Whether ``inner`` lies within ``outer``, touching its boundary allowed, and is the
+    smaller of the two."""
+    return outer.area > inner.area and outer.buffer(_TOUCH).covers(inner)
 
 
 def _nest(axes, coordinates, loops) -> list[list[np.ndarray]]:
@@ -318,10 +330,9 @@ def _nest(axes, coordinates, loops) -> list[list[np.ndarray]]:
     areas = [signed_area(corners) for corners in flat]
     keep = [k for k in range(len(loops)) if abs(areas[k]) > _SLIVER]
     polygons = {k: shapely.Polygon(flat[k]) for k in keep}
-    inside = {
-        k: [j for j in keep if j != k and polygons[j].contains(shapely.Point(flat[k][0]))]
-        for k in keep
-    }
+    # Containment of whole loops: a loop may touch another (a cut through an edge of a void
+    # puts a vertex of the void's section on the outer section), so a vertex is no probe.
+    inside = {k: [j for j in keep if j != k and _holds(polygons[j], polygons[k])] for k in keep}
     faces: dict[int, list[np.ndarray]] = {}
     holes = []
     for k in keep:

@@ -503,16 +503,19 @@ class _Tracer:
             raise _NotTraceable(f"{first.reason} (cut by #{item.id()} {kind})", True)
         origin, normal = _half_space(item, second, self.scale)
         head = (_step(item),)
-        if second.is_a("IfcPolygonalBoundedHalfSpace") and not _bounded_takes(
-            first, second, origin, normal, self.scale
-        ):
+        beyond = (first.points - origin) @ normal > ON_PLANE
+        if not beyond.any() or (
+            second.is_a("IfcPolygonalBoundedHalfSpace")
+            and not _bounded_takes(first, second, origin, normal, self.scale)
+        ):  # the clip takes nothing
             traces = [head + t for t in first.traces]
             return _Mesh(first.kind, first.points, first.faces, traces, first.layout, True)
+        points, faces, chains = _shared_corners(first)
         try:
             cut = clip_mesh(
-                first.points,
-                first.faces,
-                first.traces,
+                points,
+                faces,
+                chains,
                 origin=origin,
                 normal=normal,
                 cut_chain=(_step(second), _step(second.BaseSurface)),
@@ -522,6 +525,20 @@ class _Tracer:
         layout = first.layout if cut.points is first.points else None
         traces = [head + t for t in cut.traces]
         return _Mesh(first.kind, cut.points, cut.faces, traces, layout, True)
+
+
+def _shared_corners(mesh: _Mesh) -> tuple[np.ndarray, list[list[np.ndarray]], list[Chain]]:
+    """The mesh with its coincident points made one (within :data:`WELD`), so that faces that
+    meet share their corners, as a clip needs: a Brep may give each face its own
+    IfcCartesianPoints. A welded point keeps the chain of its first occurrence."""
+    unique, first = _weld(mesh.points)
+    if len(unique) == len(mesh.points):
+        return mesh.points, mesh.faces, mesh.traces
+    keys = np.round(mesh.points / WELD).astype(np.int64)
+    number = {tuple(key): n for n, key in enumerate(keys[first].tolist())}
+    renumber = np.array([number[tuple(key)] for key in keys.tolist()])
+    faces = [[renumber[loop] for loop in face] for face in mesh.faces]
+    return unique, faces, [mesh.traces[i] for i in first]
 
 
 def _half_space(clip, solid, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -548,10 +565,10 @@ def _bounded_takes(mesh: _Mesh, solid, origin, normal, scale: float) -> bool:
     clear of it); anything in between is not traced."""
     try:
         boundary, _ = _curve_points(solid.PolygonalBoundary, scale)
-    except _NotTraceable:
+    except _NotTraceable as why:
         raise _NotTraceable(
-            f"its IfcPolygonalBoundedHalfSpace #{solid.id()} is bounded by an "
-            f"{solid.PolygonalBoundary.is_a()} the traces do not read",
+            f"its IfcPolygonalBoundedHalfSpace #{solid.id()} has a PolygonalBoundary the "
+            f"traces do not read ({str(why).removeprefix('its ')})",
             True,
         ) from None
     removed = removed_part_vertices(mesh.points, mesh.faces, origin=origin, normal=normal)

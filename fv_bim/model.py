@@ -103,6 +103,8 @@ class Model:
     #: references to entities the file does not define), as a phrase; "" if nothing.
     repairs: str = ""
     _placements: dict = dataclasses.field(default_factory=dict, init=False, repr=False)
+    # Placements from each cached one to the world, itself included (the depth guard).
+    _placement_depths: dict = dataclasses.field(default_factory=dict, init=False, repr=False)
 
     def by_guid(self, global_id: str) -> ifcopenshell.entity_instance:
         """The entity with ``global_id``; :class:`ElementError` if the file has none, saying
@@ -377,19 +379,24 @@ def _object_placement(model: Model, placement) -> np.ndarray:
         return cached
     # Up to the first placement already composed (its own chain was checked then) or the
     # world; the cycle and depth checks of _placements_up, without walking the cached part
-    # again (the depth guard, against runaway chains, counts from there).
-    pending, seen, step, matrix = [], set(), placement, None
+    # again (its depth is cached with it).
+    depths = model._placement_depths
+    pending, seen, step, matrix, depth = [], set(), placement, None, 0
     while step is not None:
         key = step.id()
         matrix = cache.get(key)
         if matrix is not None:
+            depth = depths[key]
             break
         if key in seen or len(pending) == MAX_PLACEMENT_DEPTH:
             _placements_up(placement, where=model.path.name)  # raises, naming the problem
         seen.add(key)
         pending.append(step)
         step = attributes.PLACEMENT_REL_TO(step) if step.is_a("IfcLocalPlacement") else None
+    if depth + len(pending) > MAX_PLACEMENT_DEPTH:
+        _placements_up(placement, where=model.path.name)  # raises: the chain is too deep
     for step in reversed(pending):
+        depth += 1
         matrix = _own_placement(model, step, matrix)
         if not np.abs(matrix).max() <= MAX_COORDINATE:  # NaN compares False: refused too
             raise ElementError(
@@ -399,6 +406,7 @@ def _object_placement(model: Model, placement) -> np.ndarray:
                 "coordinates of a building."
             )
         cache[step.id()] = matrix
+        depths[step.id()] = depth
     return matrix
 
 

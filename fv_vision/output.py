@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterable, Iterator
@@ -172,21 +173,30 @@ def write_json_arrays(path: str | os.PathLike, payload: object, *, inputs: Itera
     try:
         import orjson
     except ImportError:  # a Blender whose Python lacks it (Bonsai's): the same text, slower
-        text = json.dumps(payload, indent=2, default=lambda array: array.tolist())
+        text = json.dumps(payload, indent=2, default=_as_list)
         data = (text + "\n").encode()
     else:
         options = orjson.OPT_INDENT_2 | orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_APPEND_NEWLINE
-        data = orjson.dumps(payload, option=options)
+        # orjson writes C-contiguous arrays itself and hands any other (a slice, a transpose)
+        # to ``default``.
+        data = orjson.dumps(payload, option=options, default=_as_list)
     with atomic_path(path, inputs=inputs) as tmp:
         tmp.write_bytes(data)
     return Path(path)
 
 
+def _as_list(value):
+    """What JSON cannot take natively: numpy arrays and numbers, as lists and numbers."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
 def _finite(value: object, np) -> bool:
     if isinstance(value, np.ndarray):
         return value.dtype.kind not in "fc" or bool(np.isfinite(value).all())
-    if isinstance(value, float):
-        return value == value and abs(value) != float("inf")
+    if isinstance(value, (float, np.floating)):
+        return math.isfinite(float(value))
     if isinstance(value, dict):
         return all(_finite(v, np) for v in value.values())
     if isinstance(value, (list, tuple)):

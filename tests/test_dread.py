@@ -122,6 +122,11 @@ def traced_products(path: Path):
 def test_every_traced_point_is_an_ifcopenshell_vertex(path):
     model, traced, skipped = traced_products(path)
     cross_check(model, traced)
+    clipped = [e for e in traced if e.clipped and e.source != "geom"]
+    if clipped:
+        # IfcOpenShell merges points within its tolerance: a DDS-CAD stud whose clip cuts a
+        # 0.24 µm sliver off keeps it there, 5e-6 of its volume.
+        assert_same_solids(model, clipped, rel=2e-5)
     for e in traced:
         assert e.points.dtype == np.float64 and e.points.shape[1] == 3
         assert len(e.traces) == len(e.points)
@@ -590,7 +595,12 @@ def build_clips(path: Path) -> list[str]:
     2. a clip of a clip, AgreementFlag .T. then .F.: a board with a sloped top and a mitre;
     3. a board cut by a plane through two of its edges (points on the plane kept as they are);
     4. a polygonal-bounded half-space whose boundary holds all it takes (a plain cut);
-    5. a polygonal-bounded half-space whose boundary misses the board (no cut at all).
+    5. a polygonal-bounded half-space whose boundary misses the board (no cut at all);
+    6. a hollow section cut at 45° through its void's top edge: the void's section touches
+       the outer one, and must stay a hole of the cap;
+    7. a faceted Brep cube whose faces each have their own IfcCartesianPoints, cut across;
+    8. a polygonal-bounded half-space on the board's end face, its boundary half over it
+       (it takes nothing).
     """
     b = Builder()
     f = b.f
@@ -632,6 +642,43 @@ def build_clips(path: Path) -> list[str]:
             f.createIfcPolyline([b.point2(*p) for p in boundary]),
         )
         b.member(cut(solid(board), bounded), "Clipping")
+
+    def polyline(corners):
+        return f.createIfcPolyline([b.point2(*c) for c in [*corners, corners[0]]])
+
+    tube = f.createIfcArbitraryProfileDefWithVoids(
+        "AREA",
+        None,
+        polyline([(0, 0), (100, 0), (100, 100), (0, 100)]),
+        [polyline([(20, 20), (20, 80), (80, 80), (80, 20)])],
+    )
+    void_edge = f.createIfcHalfSpaceSolid(plane((20, 50, 200), (1, 0, 1)), True)
+    b.member(cut(solid(tube, 200.0), void_edge), "Clipping")
+    cube = [(x, y, z) for z in (0, 100) for y in (0, 100) for x in (0, 100)]
+    quads = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    faces = [  # each face its own points, as many Brep exporters write them
+        f.createIfcFace(
+            [
+                f.createIfcFaceOuterBound(
+                    f.createIfcPolyLoop(
+                        [f.createIfcCartesianPoint(tuple(map(float, cube[i]))) for i in q]
+                    ),
+                    True,
+                )
+            ]
+        )
+        for q in quads
+    ]
+    brep = f.createIfcFacetedBrep(f.createIfcClosedShell(faces))
+    across_cube = f.createIfcHalfSpaceSolid(plane((0, 0, 50), (0.2, 0.1, 1.0)), False)
+    b.member(cut(brep, across_cube), "Clipping")
+    end_face = f.createIfcPolygonalBoundedHalfSpace(
+        plane((0, 0, 420), (0, 0, 1)),
+        False,
+        b.placement3(),
+        polyline([(-1, -20), (40, -20), (40, 20), (-1, 20)]),
+    )
+    b.member(cut(solid(board), end_face), "Clipping")
     f.write(str(path))
     return b.members
 
@@ -647,14 +694,11 @@ def _volume_of_faces(faces, origin) -> float:
     return total
 
 
-def test_synthetic_clips_match_geom_points_and_volumes(tmp_path):
-    members = build_clips(tmp_path / "clips.ifc")
-    model = open_model(tmp_path / "clips.ifc")
-    traced, skipped = trace_model(model, elements=members)
-    assert not skipped and all(e.source == "extrusion" and e.clipped for e in traced)
-    cross_check(model, traced)
-    elements = [model.by_guid(g) for g in members]
-    iterator = ifcopenshell.geom.iterator(geom_settings(), model.file, 1, include=elements)
+def assert_same_solids(model, traced: list[ElementPoints], *, rel: float = 1e-9) -> None:
+    """Each traced element's faces bound a closed solid (every edge walked once each way)
+    of IfcOpenShell's volume: equal vertex sets can still hide a wrong face."""
+    elements = [model.by_guid(e.global_id) for e in traced]
+    iterator = ifcopenshell.geom.iterator(geom_settings(), model.file, 2, include=elements)
     assert iterator.initialize()
     volumes, origins = {}, {e.global_id: e.points[0] for e in traced}
     while True:
@@ -668,18 +712,32 @@ def test_synthetic_clips_match_geom_points_and_volumes(tmp_path):
         if not iterator.next():
             break
     for e in traced:
+        label = f"{model.path.name} {e.global_id} {e.name}"
         faces = [face.loops for face in e.faces]
         volume = _volume_of_faces(faces, e.points[0])
-        assert volume == pytest.approx(volumes[e.global_id], rel=1e-9, abs=1e-15), e.name
-        # Closed: every edge of every loop is walked once each way.
+        assert volume == pytest.approx(volumes[e.global_id], rel=rel, abs=1e-15), label
         edges = Counter()
         index = {tuple(p): i for i, p in enumerate(np.round(e.points, 9).tolist())}
         for face in faces:
             for loop in face:
                 ids = [index[tuple(p)] for p in np.round(loop, 9).tolist()]
                 edges.update(zip(ids, ids[1:] + ids[:1], strict=True))
-        assert all(edges[(b, a)] == n for (a, b), n in edges.items()), e.name
-    l_across, l_corner, mitred, edged, bounded, missed = traced
+        assert all(edges[(b, a)] == n for (a, b), n in edges.items()), label
+
+
+def test_synthetic_clips_match_geom_points_and_volumes(tmp_path):
+    members = build_clips(tmp_path / "clips.ifc")
+    model = open_model(tmp_path / "clips.ifc")
+    traced, skipped = trace_model(model, elements=members)
+    assert not skipped and all(e.clipped for e in traced)
+    assert [e.source for e in traced] == ["extrusion"] * 7 + ["brep", "extrusion"]
+    cross_check(model, traced)
+    assert_same_solids(model, traced)
+    l_across, l_corner, mitred, edged, bounded, missed, tube, cube, end_face = traced
+    # The void's section stays a hole of the cap where it touches the outer section.
+    assert [len(face.loops) for face in tube.faces].count(2) == 2
+    assert len(cube.points) == 8  # 4 kept corners and 4 cut ones, its faces sharing them
+    assert not any(chain[-1][1] == "IfcPlane" for chain in end_face.traces)
     # The L's bottom and the cut's cap keep the hole; 6 sides of the L, 4 of the hole.
     assert [len(face.loops) for face in l_across.faces].count(2) == 2
     assert len(l_across.faces) == 12 and len(l_across.points) == 20
@@ -694,3 +752,28 @@ def test_synthetic_clips_match_geom_points_and_volumes(tmp_path):
     )
     assert not any(chain[-1][1] == "IfcPlane" for chain in missed.traces)
     assert sum(chain[-1][1] == "IfcPlane" for chain in bounded.traces) == 4
+
+
+def test_a_cut_through_a_face_of_zero_area_is_left_to_ifcopenshell_quietly():
+    """A tessellation's degenerate triangle (corners on one line) has no normal to pair its
+    cut by: the clip is refused with the reason, and no numpy warning reaches the user."""
+    import warnings
+
+    from fv_bim.clip import NotClippable, clip_mesh
+
+    corners = np.array([(x, y, z) for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)
+    corners = np.vstack([corners, [(1.0, 0.0, 0.5)]])  # on the edge from corner 1 to corner 5
+    quads = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 4, 6, 2), (2, 6, 7, 3), (1, 3, 7, 5)]
+    faces = [[np.array(q)] for q in quads] + [[np.array((0, 1, 8, 5, 4))], [np.array((1, 5, 8))]]
+    traces = [(("corner", i),) for i in range(len(corners))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(NotClippable, match="zero area"):
+            clip_mesh(
+                corners,
+                faces,
+                traces,
+                origin=np.array([0.0, 0.0, 0.3]),
+                normal=np.array([0.0, 0.0, 1.0]),
+                cut_chain=(("plane", 0),),
+            )

@@ -110,7 +110,14 @@ def test_arrays_are_written_exactly_and_a_nan_is_refused_with_nothing_written(tm
     read = json.loads(out.read_text())
     assert np.array_equal(np.array(read["elements"][0]["points"]), points)
     assert read["elements"][0]["name"] == "Stendere"
+    # A slice or a transpose is not C-contiguous, which orjson does not write itself.
+    write_json_arrays(tmp_path / "t.json", {"x": points.T[:, ::2]})
+    assert np.array_equal(
+        np.array(json.loads((tmp_path / "t.json").read_text())["x"]), points.T[:, ::2]
+    )
     points[3, 1] = np.nan
     with pytest.raises(OutputError, match="p2.json: holds a number that is not finite"):
         write_json_arrays(tmp_path / "p2.json", {"elements": [{"points": points}]})
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.json"]
+    with pytest.raises(OutputError, match="p3.json: holds a number that is not finite"):
+        write_json_arrays(tmp_path / "p3.json", {"scale": np.float32("nan")})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.json", "t.json"]

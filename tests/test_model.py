@@ -218,6 +218,29 @@ def test_placement_cycle_and_endless_chain_are_refused_not_recursed():
         placement_chain(f.createIfcMember(ObjectPlacement=deep))
 
 
+def test_a_too_deep_chain_is_refused_whichever_element_is_placed_first(tmp_path):
+    """Placements are cached as they are composed; the depth guard must not depend on which
+    element of a long chain was placed first (one halfway down, then the deepest)."""
+    f = ifcopenshell.file(schema="IFC4")
+    unit = f.createIfcSIUnit(None, "LENGTHUNIT", None, "METRE")
+    f.createIfcProject(ifcopenshell.guid.new(), UnitsInContext=f.createIfcUnitAssignment([unit]))
+    where = f.createIfcAxis2Placement3D(f.createIfcCartesianPoint((0.001, 0.0, 0.0)))
+    chain, placement = [], None
+    for _ in range(MAX_PLACEMENT_DEPTH + 500):
+        placement = f.createIfcLocalPlacement(placement, where)
+        chain.append(placement)
+    halfway = f.createIfcMember(ifcopenshell.guid.new(), ObjectPlacement=chain[599])
+    deepest = f.createIfcMember(ifcopenshell.guid.new(), ObjectPlacement=chain[-1])
+    f.write(str(tmp_path / "deep.ifc"))
+    for first in (None, halfway):
+        model = open_model(tmp_path / "deep.ifc")
+        if first is not None:
+            matrix = placement_matrix(model, model.by_guid(first.GlobalId))
+            assert matrix[0, 3] == pytest.approx(0.6)
+        with pytest.raises(ElementError, match=f"deeper than {MAX_PLACEMENT_DEPTH}"):
+            placement_matrix(model, model.by_guid(deepest.GlobalId))
+
+
 def test_fast_attribute_readers_read_the_same_index_in_every_schema():
     """fv_bim.attributes reads attributes by index: the index must be the attribute's in
     IFC2X3, IFC4 and IFC4X3, and the reads equal IfcOpenShell's by name on a real file."""
