@@ -14,25 +14,41 @@ sentence that says why: one bad capture never stops the others.
 that looks at the registered camera, lies in front of the camera with at least
 :data:`MIN_SEEN_PIXELS` of its area projected inside the image and at least
 :data:`MIN_SEEN_SHARE` of that area in the image (a panel cut by the image's edge is left to
-the capture that sees it whole). Occlusion is not reasoned about here: an element hidden
-behind another is measured, found not to be there, and reported NOT_MEASURED.
+the capture that sees it whole), and within :data:`MAX_SEEN_INCIDENCE_DEG` of facing the
+camera (the angle between the face's normal and the ray to its centre: seen more obliquely,
+boards show their side faces beside their fronts, and a capture aimed at a neighbouring panel
+measures the silhouette; that panel is left to the captures that face it). Occlusion is not
+reasoned about here: an element hidden behind another is measured, found not to be there,
+and reported NOT_MEASURED.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import time
 import warnings
 
 from fv_vision.errors import FvError
 
-__all__ = ["CaptureTask", "check_task", "seen_elements", "MIN_SEEN_PIXELS", "MIN_SEEN_SHARE"]
+__all__ = [
+    "CaptureTask",
+    "check_task",
+    "seen_elements",
+    "MIN_SEEN_PIXELS",
+    "MIN_SEEN_SHARE",
+    "MAX_SEEN_INCIDENCE_DEG",
+]
 
 #: Pixels of a planned face inside the image below which it is not "seen" by the capture.
 MIN_SEEN_PIXELS = 500
 #: Share of a planned face's projected area that must be inside the image.
 MIN_SEEN_SHARE = 0.8
+#: Degrees between a planned face's normal and the ray to its centre beyond which it is not
+#: "seen": 89 mm boards 45° off show 4-5 px of side face at 8 mm a pixel, and the measured
+#: outline lands on their silhouette (docs/batch.md).
+MAX_SEEN_INCIDENCE_DEG = 30.0
 
 _MODELS: dict = {}  # one open model per worker process: (path, size, mtime) -> Model
 
@@ -133,12 +149,27 @@ def seen_elements(model, intrinsics, registration) -> list[str]:
             loops = [registration.to_camera(loop) for loop in (face.outer, *face.holes)]
             if any(np.any(loop[:, 2] <= 0.05) for loop in loops):
                 continue
+            if _incidence_deg(loops[0]) > MAX_SEEN_INCIDENCE_DEG:
+                continue
             pixels = [intrinsics.project(loop) for loop in loops]
             polygon = shapely.Polygon(pixels[0], pixels[1:]).buffer(0)
             inside = polygon.intersection(image).area
             if inside >= MIN_SEEN_PIXELS and inside >= MIN_SEEN_SHARE * polygon.area:
                 seen.append(element.GlobalId)
     return seen
+
+
+def _incidence_deg(outer) -> float:
+    """Degrees between a face's normal and the ray from the camera to its centre; ``outer``
+    (K, 3) its outer loop in the camera frame."""
+    import numpy as np
+
+    from fv_vision.geometry import newell_normal
+
+    normal = newell_normal(outer - outer[0])
+    centre = outer.mean(axis=0)
+    cos = abs(float(normal @ centre)) / (np.linalg.norm(normal) * np.linalg.norm(centre))
+    return math.degrees(math.acos(min(cos, 1.0)))
 
 
 def _known(model, elements) -> tuple[list[str], list[dict]]:

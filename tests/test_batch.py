@@ -206,3 +206,25 @@ def test_the_bundled_sample_manifest_checks_the_square_frame_with_its_tags(tmp_p
     assert cli.main(args) == 0, capsys.readouterr().err
     frame = read_deviation(open_model(out), "2wm$rOUkDVYxf97ugwTJKF")
     assert frame["Verdict"] == "PASS" and frame["HausdorffDistance"] < 0.02
+
+
+def test_a_capture_sees_the_panels_that_face_it_and_leaves_oblique_ones(tmp_path, monkeypatch):
+    """Without `elements`, a capture checks the frames it sees well: in the image, and within
+    MAX_SEEN_INCIDENCE_DEG of facing it; a panel walked round to 45° is left out, though all
+    of it is in view."""
+    from fv_bim.results import Registration
+    from fv_bim.simulate import CameraPose, camera_facing
+
+    house = tmp_path / "house.ifc"
+    panels = make_house(house)
+    model = open_model(house)
+    panel = panels["S"][1]
+    for yaw, expected in ((0.0, True), (20.0, True), (45.0, False), (-45.0, False)):
+        matrix = camera_facing(model, panel, distance=3.0, yaw_deg=yaw)
+        camera = CameraPose(matrix, width=848, height=480)
+        registration = Registration(matrix, 0.0, {})
+        seen = batch_check.seen_elements(model, camera.intrinsics, registration)
+        assert (panel in seen) is expected, yaw
+        with monkeypatch.context() as patch:  # the image rules alone take every one of them
+            patch.setattr(batch_check, "MAX_SEEN_INCIDENCE_DEG", 90.0)
+            assert panel in batch_check.seen_elements(model, camera.intrinsics, registration)
