@@ -50,35 +50,32 @@ __all__ = [
 
 _BY_INDEX = hasattr(ifcopenshell.entity_instance, "get_argument")
 
-#: (entity that declares it, attribute, index in all three schemas) for each reader.
-READERS: dict[str, tuple[str, str, int]] = {}
+#: (entity that declares it, attribute, index in all three schemas, reader) for each reader.
+READERS: list[tuple[str, str, int, object]] = []
 
 
-def _reader(key: str, entity: str, name: str, index: int):
-    READERS[key] = (entity, name, index)
-    if _BY_INDEX:
-        return operator.methodcaller("get_argument", index)
-    return operator.attrgetter(name)
+def _reader(entity: str, name: str, index: int):
+    read = operator.methodcaller("get_argument", index) if _BY_INDEX else operator.attrgetter(name)
+    READERS.append((entity, name, index, read))
+    return read
 
 
-GLOBAL_ID = _reader("GLOBAL_ID", "IfcRoot", "GlobalId", 0)
-NAME = _reader("NAME", "IfcRoot", "Name", 2)
-OBJECT_PLACEMENT = _reader("OBJECT_PLACEMENT", "IfcProduct", "ObjectPlacement", 5)
-REPRESENTATION = _reader("REPRESENTATION", "IfcProduct", "Representation", 6)
-PLACEMENT_REL_TO = _reader("PLACEMENT_REL_TO", "IfcLocalPlacement", "PlacementRelTo", 0)
-RELATIVE_PLACEMENT = _reader("RELATIVE_PLACEMENT", "IfcLocalPlacement", "RelativePlacement", 1)
-LOCATION = _reader("LOCATION", "IfcPlacement", "Location", 0)
-AXIS = _reader("AXIS", "IfcAxis2Placement3D", "Axis", 1)
-REF_DIRECTION_3D = _reader("REF_DIRECTION_3D", "IfcAxis2Placement3D", "RefDirection", 2)
-REF_DIRECTION_2D = _reader("REF_DIRECTION_2D", "IfcAxis2Placement2D", "RefDirection", 1)
-COORDINATES = _reader("COORDINATES", "IfcCartesianPoint", "Coordinates", 0)
-DIRECTION_RATIOS = _reader("DIRECTION_RATIOS", "IfcDirection", "DirectionRatios", 0)
-REPRESENTATIONS = _reader("REPRESENTATIONS", "IfcProductRepresentation", "Representations", 2)
-REPRESENTATION_IDENTIFIER = _reader(
-    "REPRESENTATION_IDENTIFIER", "IfcRepresentation", "RepresentationIdentifier", 1
-)
-ITEMS = _reader("ITEMS", "IfcRepresentation", "Items", 3)
-SWEPT_AREA = _reader("SWEPT_AREA", "IfcSweptAreaSolid", "SweptArea", 0)
-POSITION = _reader("POSITION", "IfcSweptAreaSolid", "Position", 1)
-EXTRUDED_DIRECTION = _reader("EXTRUDED_DIRECTION", "IfcExtrudedAreaSolid", "ExtrudedDirection", 2)
-DEPTH = _reader("DEPTH", "IfcExtrudedAreaSolid", "Depth", 3)
+GLOBAL_ID = _reader("IfcRoot", "GlobalId", 0)
+NAME = _reader("IfcRoot", "Name", 2)
+OBJECT_PLACEMENT = _reader("IfcProduct", "ObjectPlacement", 5)
+REPRESENTATION = _reader("IfcProduct", "Representation", 6)
+PLACEMENT_REL_TO = _reader("IfcLocalPlacement", "PlacementRelTo", 0)
+RELATIVE_PLACEMENT = _reader("IfcLocalPlacement", "RelativePlacement", 1)
+LOCATION = _reader("IfcPlacement", "Location", 0)
+AXIS = _reader("IfcAxis2Placement3D", "Axis", 1)
+REF_DIRECTION_3D = _reader("IfcAxis2Placement3D", "RefDirection", 2)
+REF_DIRECTION_2D = _reader("IfcAxis2Placement2D", "RefDirection", 1)
+COORDINATES = _reader("IfcCartesianPoint", "Coordinates", 0)
+DIRECTION_RATIOS = _reader("IfcDirection", "DirectionRatios", 0)
+REPRESENTATIONS = _reader("IfcProductRepresentation", "Representations", 2)
+REPRESENTATION_IDENTIFIER = _reader("IfcRepresentation", "RepresentationIdentifier", 1)
+ITEMS = _reader("IfcRepresentation", "Items", 3)
+SWEPT_AREA = _reader("IfcSweptAreaSolid", "SweptArea", 0)
+POSITION = _reader("IfcSweptAreaSolid", "Position", 1)
+EXTRUDED_DIRECTION = _reader("IfcExtrudedAreaSolid", "ExtrudedDirection", 2)
+DEPTH = _reader("IfcExtrudedAreaSolid", "Depth", 3)

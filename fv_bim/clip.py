@@ -118,10 +118,15 @@ def removed_part_vertices(points: np.ndarray, faces, *, origin, normal) -> np.nd
             a, b = distance[loop], distance[following]
             crossing = ((a > ON_PLANE) & (b < -ON_PLANE)) | ((a < -ON_PLANE) & (b > ON_PLANE))
             if crossing.any():
-                i, j = loop[crossing], following[crossing]
-                share = (distance[i] / (distance[i] - distance[j]))[:, None]
-                kept.append(points[i] + (points[j] - points[i]) * share)
+                kept.append(_crossed(points, distance, loop[crossing], following[crossing]))
     return np.concatenate(kept)
+
+
+def _crossed(points: np.ndarray, distance: np.ndarray, i, j) -> np.ndarray:
+    """Where the plane crosses the edges from ``points[i]`` to ``points[j]`` (indices or
+    index arrays), from their signed ``distance``s: (3,) or (N, 3)."""
+    share = np.asarray(distance[i] / (distance[i] - distance[j]))[..., None]
+    return points[i] + (points[j] - points[i]) * share
 
 
 class _Cut:
@@ -144,9 +149,7 @@ class _Cut:
         key = (i, j) if i < j else (j, i)
         index = self.on_edge.get(key)
         if index is None:
-            a, b = key
-            share = self.distance[a] / (self.distance[a] - self.distance[b])
-            self.new_points.append(self.points[a] + (self.points[b] - self.points[a]) * share)
+            self.new_points.append(_crossed(self.points, self.distance, *key))
             self.new_traces.append(self.cut_chain)
             index = self.on_edge[key] = len(self.points) + len(self.new_points) - 1
         return index
@@ -155,7 +158,7 @@ class _Cut:
         """What is kept of one face: none, the face itself, or its pieces."""
         sides = [self.side[loop] for loop in face]
         if not any((s > 0).any() for s in sides):
-            if all((s == 0).all() for s in sides) and self._facing(face[0]) < 0:
+            if all((s == 0).all() for s in sides) and self._face_normal(face[0]) @ self.normal < 0:
                 raise NotClippable(
                     "a face lies in the clipping plane with the solid on the side taken away"
                 )
@@ -172,10 +175,6 @@ class _Cut:
                 whole.append(loop)
         outers = self._pair(face[0], chains)
         return _with_holes(self._axes(face[0]), self._coordinates, outers, whole)
-
-    def _facing(self, loop: np.ndarray) -> float:
-        corners = self.points[loop]
-        return float(newell_normal(corners - corners[0]) @ self.normal)
 
     def _pieces(self, loop: np.ndarray) -> list[list[int]]:
         """The kept runs of a loop, each from where it enters the kept side (a point on the

@@ -531,14 +531,14 @@ def _shared_corners(mesh: _Mesh) -> tuple[np.ndarray, list[list[np.ndarray]], li
     """The mesh with its coincident points made one (within :data:`WELD`), so that faces that
     meet share their corners, as a clip needs: a Brep may give each face its own
     IfcCartesianPoints. A welded point keeps the chain of its first occurrence."""
-    unique, first = _weld(mesh.points)
-    if len(unique) == len(mesh.points):
+    number: dict[tuple, int] = {}  # weld key -> its point's new index
+    keys = map(tuple, np.round(mesh.points / WELD).astype(np.int64).tolist())
+    renumber = np.array([number.setdefault(key, len(number)) for key in keys], dtype=np.intp)
+    if len(number) == len(renumber):
         return mesh.points, mesh.faces, mesh.traces
-    keys = np.round(mesh.points / WELD).astype(np.int64)
-    number = {tuple(key): n for n, key in enumerate(keys[first].tolist())}
-    renumber = np.array([number[tuple(key)] for key in keys.tolist()])
+    first = np.unique(renumber, return_index=True)[1]  # new index n -> first point welded to n
     faces = [[renumber[loop] for loop in face] for face in mesh.faces]
-    return unique, faces, [mesh.traces[i] for i in first]
+    return mesh.points[first], faces, [mesh.traces[i] for i in first]
 
 
 def _half_space(clip, solid, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -728,10 +728,9 @@ def _weld(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # --- the extrusion trace ---------------------------------------------------------------
 
 
-def _extrusion(solid, scale: float, shared: dict | None = None) -> _Mesh:
+def _extrusion(solid, scale: float, shared: dict) -> _Mesh:
     """``shared``: profile loops and Position matrices by step id, for profiles and
-    placements that many solids of a file use (the caller's, per model)."""
-    shared = {} if shared is None else shared
+    placements that many solids of a file use (the tracer's, per model)."""
     area, placed = attributes.SWEPT_AREA(solid), attributes.POSITION(solid)
     loops_and_chains = shared.get(area.id())
     if loops_and_chains is None:
@@ -953,9 +952,9 @@ def _tessellation(item, scale: float) -> _Mesh:
     return _Mesh("tessellation", coords[used], faces, traces)
 
 
-#: The item traces by exact entity type (mapped items are walked by the tracer itself).
+#: The item traces by exact entity type (mapped items, clips and extrusions, which share
+#: the tracer's caches, are walked by the tracer itself).
 _ITEM_TRACES = {
-    "IfcExtrudedAreaSolid": _extrusion,
     "IfcFacetedBrep": _brep,
     "IfcFacetedBrepWithVoids": _brep,
     "IfcShellBasedSurfaceModel": _brep,

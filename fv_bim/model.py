@@ -470,7 +470,7 @@ def _repairs(path: Path, ifc: ifcopenshell.file) -> str:
     text = _STRING_OR_COMMENT.sub(b" ", path.read_bytes().split(b"DATA;", 1)[-1])
     defined = [int(i) for i in _DEFINED.findall(text)]
     unique = set(defined)
-    held = _entity_count(ifc)
+    held = len(ifc.entity_names())  # the ids of the parsed instances, without wrapping each
     undefined = {int(i) for i in set(_ID.findall(text))} - unique
     found = [
         f"{count} {one if count == 1 else many}"
@@ -482,14 +482,6 @@ def _repairs(path: Path, ifc: ifcopenshell.file) -> str:
         if count > 0
     ]
     return ", ".join(found)
-
-
-def _entity_count(ifc: ifcopenshell.file) -> int:
-    """How many entity instances the parsed file holds (its ids, without wrapping each)."""
-    try:
-        return len(ifc.entity_names())
-    except (AttributeError, TypeError):  # an IfcOpenShell without it
-        return sum(1 for _ in ifc)
 
 
 def _schema_of(error: Exception) -> str:

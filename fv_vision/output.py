@@ -149,10 +149,7 @@ def write_json(path: str | os.PathLike, payload: object, *, inputs: Iterable = (
     try:
         text = json.dumps(payload, indent=2, allow_nan=False) + "\n"
     except ValueError:
-        raise OutputError(
-            f"{os.fspath(path)}: holds a number that is not finite (NaN or infinity), which JSON "
-            "cannot carry; nothing was written."
-        ) from None
+        raise _not_finite(path) from None
     return write_text(path, text, inputs=inputs)
 
 
@@ -166,10 +163,7 @@ def write_json_arrays(path: str | os.PathLike, payload: object, *, inputs: Itera
     import numpy as np
 
     if not _finite(payload, np):
-        raise OutputError(
-            f"{os.fspath(path)}: holds a number that is not finite (NaN or infinity), which JSON "
-            "cannot carry; nothing was written."
-        )
+        raise _not_finite(path)
     try:
         import orjson
     except ImportError:  # a Blender whose Python lacks it (Bonsai's): the same text, slower
@@ -183,6 +177,13 @@ def write_json_arrays(path: str | os.PathLike, payload: object, *, inputs: Itera
     with atomic_path(path, inputs=inputs) as tmp:
         tmp.write_bytes(data)
     return Path(path)
+
+
+def _not_finite(path) -> OutputError:
+    return OutputError(
+        f"{os.fspath(path)}: holds a number that is not finite (NaN or infinity), which JSON "
+        "cannot carry; nothing was written."
+    )
 
 
 def _as_list(value):

@@ -250,14 +250,13 @@ def test_fast_attribute_readers_read_the_same_index_in_every_schema():
 
     for schema in ("IFC2X3", "IFC4", "IFC4X3_ADD2"):
         declarations = wrapper.schema_by_name(schema)
-        for entity, name, index in attributes.READERS.values():
+        for entity, name, index, _ in attributes.READERS:
             names = [a.name() for a in declarations.declaration_by_name(entity).all_attributes()]
             assert names.index(name) == index, (schema, entity, name)
     model = open_model(shared_data("ifc/IOSfiles_602--wall--missing-subtraction--augmented.ifc"))
     checked = 0
-    for key, (entity, name, _) in attributes.READERS.items():
-        reader = getattr(attributes, key)
+    for entity, name, _, reader in attributes.READERS:
         for instance in model.file.by_type(entity):
-            assert reader(instance) == getattr(instance, name), (key, instance)
+            assert reader(instance) == getattr(instance, name), (name, instance)
             checked += 1
     assert checked > 200

@@ -17,7 +17,8 @@ its cores, so the best run is the least disturbed one):
 - ``whole files``: ``fv points MODEL --json OUT`` (open, trace, write) against opening the
   file with IfcOpenShell and running its geometry iterator on all cores over the same
   elements, vertices into numpy; the ratio is geom time / fv time (target: at least 4), and
-  each way's peak resident memory, measured in a fresh process. On the 539 frame, on a
+  each way's peak resident memory, measured in a fresh process, and how far apart the two
+  ways put the traced elements' vertices. On the 539 frame, on a
   generated model of ``--clipped-members`` members a third of them clipped as Tekla and
   DDS-CAD clip (sloped stud tops, mitred plates), and on any ``--extra`` files.
 - ``traces vs geom``: ``trace_model`` and ``ifcopenshell.geom.iterator`` (world coordinates,
@@ -65,17 +66,18 @@ def open_and_trace(path: Path):
     return trace_model(model)
 
 
-def geom_iterate(model, elements, threads: int) -> int:
-    iterator = ifcopenshell.geom.iterator(geom_settings(), model.file, threads, include=elements)
-    count = 0
+def geom_iterate(ifc, elements, threads: int) -> dict[int, np.ndarray]:
+    """IfcOpenShell's geometry iterator over ``elements`` of the opened file ``ifc`` on
+    ``threads`` threads: world-coordinate vertices (K, 3) metres by element step id."""
+    iterator = ifcopenshell.geom.iterator(geom_settings(), ifc, threads, include=elements)
+    vertices = {}
     if iterator.initialize():
         while True:
             shape = iterator.get()
-            np.asarray(shape.geometry.verts, dtype=float).reshape(-1, 3)
-            count += 1
+            vertices[shape.id] = np.asarray(shape.geometry.verts, dtype=float).reshape(-1, 3)
             if not iterator.next():
                 break
-    return count
+    return vertices
 
 
 def write_generated_model(path: Path, members: int, *, clipped: bool = False) -> None:
@@ -172,9 +174,9 @@ def _clip_member(f, solid, plate: bool, length: float):
 
 def compare(label: str, model, elements, repeats: int) -> dict:
     trace_s, (traced, _) = best_of(repeats, lambda: trace_model(model, elements=elements))
-    geom_1, _ = best_of(repeats, lambda: geom_iterate(model, elements, 1))
+    geom_1, _ = best_of(repeats, lambda: geom_iterate(model.file, elements, 1))
     threads = os.cpu_count() or 1
-    geom_n, _ = best_of(repeats, lambda: geom_iterate(model, elements, threads))
+    geom_n, _ = best_of(repeats, lambda: geom_iterate(model.file, elements, threads))
     return {
         "case": label,
         "elements": len(elements),
@@ -196,20 +198,12 @@ def fv_points_json(path: Path, out: Path) -> None:
     out.unlink()
 
 
-def geom_all(path: Path, threads: int) -> int:
-    """IfcOpenShell's way to the same points: open, iterate the same elements (world
-    coordinates, vertices into numpy) on ``threads`` threads."""
+def geom_all(path: Path, threads: int) -> dict[int, np.ndarray]:
+    """IfcOpenShell's way to the same points: open, iterate the elements ``fv points`` takes
+    by default (every IfcElement but openings)."""
     ifc = ifcopenshell.open(str(path))
     elements = [e for e in ifc.by_type("IfcElement") if not e.is_a("IfcFeatureElementSubtraction")]
-    iterator = ifcopenshell.geom.iterator(geom_settings(), ifc, threads, include=elements)
-    count = 0
-    if iterator.initialize():
-        while True:
-            np.asarray(iterator.get().geometry.verts, dtype=float).reshape(-1, 3)
-            count += 1
-            if not iterator.next():
-                break
-    return count
+    return geom_iterate(ifc, elements, threads)
 
 
 def peak_mb(way: str, path: Path) -> float:
@@ -244,14 +238,25 @@ def whole_file(label: str, path: Path, repeats: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="fv-bench-") as folder:
         out = Path(folder) / "points.json"
         fv_s, _ = best_of(repeats, lambda: fv_points_json(path, out))
-    geom_s, count = best_of(repeats, lambda: geom_all(path, threads))
-    traced, _ = trace_model(open_model(path))
+    from scipy.spatial import cKDTree  # here: the peak-memory runs import this module
+
+    geom_s, vertices = best_of(repeats, lambda: geom_all(path, threads))
+    model = open_model(path)
+    traced, _ = trace_model(model)
+    # How far apart the two ways put the traced elements' vertices (each way's to the other's).
+    apart = [
+        max(cKDTree(geom).query(e.points)[0].max(), cKDTree(e.points).query(geom)[0].max())
+        for e in traced
+        if e.source != "geom" and len(geom := vertices.get(model.by_guid(e.global_id).id(), ()))
+    ]
     return {
         "case": label,
         "file": path.name,
-        "elements": count,
+        "elements": len(vertices),
         "clipped": sum(e.clipped for e in traced),
+        "clipped_traced": sum(e.clipped and e.source != "geom" for e in traced),
         "geom_elements": sum(e.source == "geom" for e in traced),
+        "traced_vs_geom_max_m": max(apart, default=0.0),
         "fv_points_json_s": fv_s,
         f"geom_{threads}_threads_s": geom_s,
         "ratio": geom_s / fv_s,
@@ -381,14 +386,16 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(
         f"{'fv points --json vs geometry iterator, whole files':<48} {'elements':>8} "
-        f"{'clipped':>7} {'fv s':>7} {'geom s':>7} {'ratio':>6} {'fv MB':>6} {'geom MB':>7}"
+        f"{'clipped':>7} {'fv s':>7} {'geom s':>7} {'ratio':>6} {'fv MB':>6} {'geom MB':>7} "
+        f"{'apart m':>9}"
     )
     for row in files:
         geom_s = next(v for k, v in row.items() if k.startswith("geom_") and k.endswith("_s"))
         print(
             f"{row['case']:<48} {row['elements']:>8} {row['clipped']:>7} "
             f"{row['fv_points_json_s']:>7.3f} {geom_s:>7.3f} {row['ratio']:>6.1f} "
-            f"{row['fv_peak_mb']:>6.0f} {row['geom_peak_mb']:>7.0f}"
+            f"{row['fv_peak_mb']:>6.0f} {row['geom_peak_mb']:>7.0f} "
+            f"{row['traced_vs_geom_max_m']:>9.1e}"
         )
     write_json(args.out / "points.json", results)
     print(f"\nwrote {args.out / 'points.json'}")
