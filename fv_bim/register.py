@@ -128,6 +128,7 @@ def register(
 
     Example: four stakes about 2 m away seen as pixels (to 1 px) with their depths (to 3 mm),
     surveyed to 2 mm; how far a point 1 m in front of the camera can be off (1 sigma, mm).
+    (``+ 0.0`` makes the -0.0 some BLAS kernels leave in a zero translation print as 0.0.)
 
         >>> from fv_bim.stakes import StakeSighting
         >>> cam = Intrinsics(width=640, height=480, fx=400.0, fy=400.0, ppx=320.0, ppy=240.0)
@@ -137,7 +138,7 @@ def register(
         ...         for n, p in camera.items()}
         >>> project = {n: np.array(p) + [10.0, 5.0, 0.0] for n, p in camera.items()}
         >>> fit = register(seen, project, intrinsics=cam)
-        >>> fit.matrix[:3, 3].round(9).tolist(), round(1000 * fit.predicted_rms, 1)
+        >>> (fit.matrix[:3, 3].round(9) + 0.0).tolist(), round(1000 * fit.predicted_rms, 1)
         ([10.0, 5.0, 0.0], 6.5)
         >>> (1000 * np.sqrt(np.diagonal(fit.point_covariance(np.array([0.0, 0.0, 1.0]))))).round(1)
         array([4.7, 5.8, 1.8])
